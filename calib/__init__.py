@@ -1,0 +1,1 @@
+"""Calibration procedures (geometric, radiometric, kinematic) that write a calibration file."""

@@ -1,0 +1,10 @@
+"""gonio: gonioreflectometer control, acquisition and BRDF fitting."""
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("gonio")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0+unknown"
+
+__all__ = ["__version__"]

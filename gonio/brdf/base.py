@@ -1,0 +1,467 @@
+"""The model interface every analytic BRDF implements, and sums of models.
+
+A :class:`Model` maps pairs of directions to BRDF values:
+``model.eval(wi, wo, params) -> (N, C)`` with f_r in 1/sr, no cosine factor,
+and exactly 0 wherever cos theta_i <= 0 or cos theta_o <= 0. ``params`` maps a
+parameter name to a float or to a per-channel sequence; C is the common length
+of the per-channel values (1 when all are scalars).
+
+Decisions
+---------
+* Directions are taken as given (unit vectors in the sample frame, +z the
+  normal). They are not renormalised: that would cost a pass over the data on
+  every call, and every producer in gonio already makes unit vectors.
+* Invalid pairs (either direction at or below the horizon) are replaced by the
+  normal before any formula runs and masked to 0 at the end, so no formula ever
+  sees a degenerate configuration (wi = -wo, a zero half vector) and no
+  floating-point exception is raised for them.
+* Cosines of valid pairs are floored at ``COS_FLOOR`` = 1e-100 where a formula
+  divides by them. Only directions within 1e-100 rad of the horizon are affected,
+  and the models that divide by a cosine have lobes that are exactly zero (in
+  float64) there anyway, or grow without bound by design (phong-original).
+* Internally every model computes channel-major, shape (C, N), and ``eval``
+  returns the transpose: an (N, C) view in Fortran order. Broadcasting a (C,)
+  weight over an (N,) lobe is about five times faster that way round than into
+  a C-ordered (N, C) array, and a column ``value[:, c]`` is contiguous.
+* :class:`Pair` computes the shared geometry (cosines, half vector, mirror
+  angle) lazily and once, so a sum of models pays for it once.
+* Parameters are validated on every call (a handful of scalars): unknown names,
+  missing names, wrong per-channel lengths, non-finite values and values outside
+  a parameter's bounds are :class:`~gonio.errors.ModelError`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any, Literal
+
+import numpy as np
+
+from gonio.errors import ModelError
+
+__all__ = [
+    "COS_FLOOR",
+    "Lobe",
+    "Model",
+    "Pair",
+    "ParamSpec",
+    "Params",
+    "Sum",
+]
+
+COS_FLOOR = 1e-100
+
+Scale = Literal["linear", "log"]
+ParamValue = float | Sequence[float] | np.ndarray
+Params = Mapping[str, ParamValue]
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter of a model.
+
+    Attributes
+    ----------
+    name:
+        The key in ``params``.
+    default:
+        A sensible starting value (a fit's default start, a demo's value).
+    lower, upper:
+        Closed bounds; ``eval`` rejects values outside them.
+    scale:
+        ``"log"`` for roughnesses, exponents and indices (an optimiser should
+        see their logarithm), ``"linear"`` otherwise.
+    per_channel:
+        True when the parameter may take one value per colour channel.
+    optional:
+        True when the parameter may be left out (``ward``'s ``alpha_y``).
+    unit:
+        The physical unit, ``""`` when dimensionless.
+    doc:
+        One line saying what the parameter is.
+    """
+
+    name: str
+    default: float
+    lower: float
+    upper: float
+    scale: Scale = "linear"
+    per_channel: bool = False
+    optional: bool = False
+    unit: str = ""
+    doc: str = ""
+
+    def renamed(self, name: str) -> ParamSpec:
+        return ParamSpec(
+            name,
+            self.default,
+            self.lower,
+            self.upper,
+            self.scale,
+            self.per_channel,
+            self.optional,
+            self.unit,
+            self.doc,
+        )
+
+
+@dataclass(frozen=True)
+class Lobe:
+    """Where a model concentrates its reflection, for quadrature.
+
+    ``centre`` is ``"normal"`` (a broad, diffuse-like model), ``"mirror"`` (a lobe
+    around the mirror direction of w_o) or ``"retro"`` (a lobe around w_o itself);
+    ``width`` is the lobe's angular half-width in radians (at most 1).
+    """
+
+    centre: Literal["normal", "mirror", "retro"]
+    width: float
+
+
+def _as_directions(w: Any, name: str) -> np.ndarray:
+    arr = np.asarray(w, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ModelError(f"{name} must have shape (N, 3) or (3,), got {np.shape(w)}")
+    return arr
+
+
+class Pair:
+    """The geometry of N direction pairs, computed lazily and shared by models.
+
+    Invalid rows (either cosine <= 0) are replaced by the normal on entry;
+    :attr:`valid` keeps the original mask.
+    """
+
+    def __init__(self, wi: Any, wo: Any) -> None:
+        wi = _as_directions(wi, "wi")
+        wo = _as_directions(wo, "wo")
+        if wi.shape != wo.shape:
+            if wi.shape[0] == 1:
+                wi = np.broadcast_to(wi, wo.shape)
+            elif wo.shape[0] == 1:
+                wo = np.broadcast_to(wo, wi.shape)
+            else:
+                raise ModelError(
+                    f"wi and wo must have the same length, got {len(wi)} and {len(wo)}"
+                )
+        n = wi.shape[0]
+        # The common case (every pair valid) is decided without building a mask.
+        self.all_valid = n == 0 or (wi[:, 2].min() > 0.0 and wo[:, 2].min() > 0.0)
+        if self.all_valid:
+            self.valid = np.ones(n, dtype=bool)
+        else:
+            self.valid = (wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)
+            normal = np.array([0.0, 0.0, 1.0])
+            wi = np.where(self.valid[:, None], wi, normal)
+            wo = np.where(self.valid[:, None], wo, normal)
+        self.wi = wi
+        self.wo = wo
+        self.n = n
+
+    # cosines -----------------------------------------------------------------
+    @cached_property
+    def ci(self) -> np.ndarray:
+        """cos theta_i, floored at COS_FLOOR."""
+        return np.maximum(self.wi[:, 2], COS_FLOOR)
+
+    @cached_property
+    def co(self) -> np.ndarray:
+        """cos theta_o, floored at COS_FLOOR."""
+        return np.maximum(self.wo[:, 2], COS_FLOOR)
+
+    @cached_property
+    def sin2_i(self) -> np.ndarray:
+        """sin^2 theta_i from the tangential components (accurate near the normal)."""
+        x, y = self.wi[:, 0], self.wi[:, 1]
+        return x * x + y * y
+
+    @cached_property
+    def sin2_o(self) -> np.ndarray:
+        x, y = self.wo[:, 0], self.wo[:, 1]
+        return x * x + y * y
+
+    @cached_property
+    def dot_io(self) -> np.ndarray:
+        """w_i . w_o."""
+        a, b = self.wi, self.wo
+        return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+    @cached_property
+    def tangential_dot(self) -> np.ndarray:
+        """Dot product of the tangential (x, y) parts of w_i and w_o."""
+        a, b = self.wi, self.wo
+        return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
+
+    @cached_property
+    def cos_alpha(self) -> np.ndarray:
+        """cos of the angle between w_o and the mirror direction of w_i, in [0, 1].
+
+        w_o . (2 (w_i.n) n - w_i) = 2 cos_i cos_o - w_i.w_o, clamped.
+        """
+        c = 2.0 * self.wi[:, 2] * self.wo[:, 2] - self.dot_io
+        return np.clip(c, 0.0, 1.0)
+
+    # half vector -------------------------------------------------------------
+    @cached_property
+    def h(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(hx, hy, hz, h.h) of the unnormalised half vector h = w_i + w_o.
+
+        h.h > 0 and hz > 0 for every row: both directions are in the upper
+        hemisphere (invalid rows were replaced by the normal).
+        """
+        s = self.wi + self.wo
+        hx, hy, hz = s[:, 0], s[:, 1], s[:, 2]
+        return hx, hy, hz, hx * hx + hy * hy + hz * hz
+
+    @cached_property
+    def cos2_h(self) -> np.ndarray:
+        """cos^2 theta_h of the normalised half vector, floored at COS_FLOOR."""
+        _, _, hz, hh = self.h
+        return np.maximum(hz * hz / hh, COS_FLOOR)
+
+    @cached_property
+    def sin2_h(self) -> np.ndarray:
+        """sin^2 theta_h from the tangential components (no 1 - cos^2 cancellation)."""
+        hx, hy, _, hh = self.h
+        return (hx * hx + hy * hy) / hh
+
+    @cached_property
+    def cos_h(self) -> np.ndarray:
+        return np.sqrt(self.cos2_h)
+
+    @cached_property
+    def cos_d(self) -> np.ndarray:
+        """w_i . h = w_o . h = |w_i + w_o| / 2 for unit w_i, w_o, in [COS_FLOOR, 1]."""
+        return np.clip(0.5 * np.sqrt(self.h[3]), COS_FLOOR, 1.0)
+
+
+class Model:
+    """An analytic BRDF. Subclasses set the class attributes and ``_eval``.
+
+    Attributes
+    ----------
+    name:
+        The registry name (``"ggx"``).
+    options:
+        The options it was built with (``{"fresnel": "conductor"}``).
+    param_spec:
+        Its parameters, in a fixed order.
+    reciprocal:
+        Whether f(w_i, w_o) = f(w_o, w_i) for every parameter value.
+    """
+
+    name: str = ""
+    reciprocal: bool = True
+    param_spec: tuple[ParamSpec, ...] = ()
+
+    def __init__(self, **options: str) -> None:
+        self.options: dict[str, str] = dict(options)
+
+    # public interface --------------------------------------------------------
+    def eval(self, wi: Any, wo: Any, params: Params) -> np.ndarray:
+        """Evaluate f_r (1/sr, no cosine) for N pairs of directions.
+
+        Parameters
+        ----------
+        wi, wo:
+            Unit vectors toward the light and the viewer, sample frame, shape
+            ``(N, 3)`` or ``(3,)``.
+        params:
+            Parameter name -> float or per-channel sequence.
+
+        Returns
+        -------
+        ndarray, shape (N, C), float64
+            0 wherever cos theta_i <= 0 or cos theta_o <= 0.
+        """
+        p, c = self.resolve(params)
+        return self._masked(Pair(wi, wo), p, c).T
+
+    def defaults(self) -> dict[str, float]:
+        """Every non-optional parameter at its default value."""
+        return {s.name: s.default for s in self.param_spec if not s.optional}
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.param_spec)
+
+    def is_isotropic(self, params: Params) -> bool:
+        """True when f is unchanged by rotating both directions about the normal."""
+        return True
+
+    def lobe(self, p: Mapping[str, Any]) -> Lobe:
+        """Where the resolved parameters ``p`` put the model's reflection (quadrature hint)."""
+        return Lobe("normal", 1.0)
+
+    @property
+    def label(self) -> str:
+        """Name with options, e.g. ``ggx(fresnel=conductor)``."""
+        if not self.options:
+            return self.name
+        opts = ", ".join(f"{k}={v}" for k, v in sorted(self.options.items()))
+        return f"{self.name}({opts})"
+
+    def __repr__(self) -> str:
+        return f"<BRDF model {self.label}>"
+
+    # parameter handling ------------------------------------------------------
+    def resolve(self, params: Params, channels: int | None = None) -> tuple[dict[str, Any], int]:
+        """Validate ``params``; return per-channel values as (C,) arrays, shared as floats.
+
+        ``channels`` forces C (a sum broadcasts its terms to a common C).
+        """
+        if not isinstance(params, Mapping):
+            raise ModelError(f"{self.label}: params must be a mapping of name -> value")
+        specs = {s.name: s for s in self.param_spec}
+        unknown = [k for k in params if k not in specs]
+        if unknown:
+            raise ModelError(
+                f"{self.label}: unknown parameter {unknown[0]!r}; accepted: {', '.join(specs)}"
+            )
+        missing = [s.name for s in self.param_spec if not s.optional and s.name not in params]
+        if missing:
+            raise ModelError(
+                f"{self.label}: missing parameter {missing[0]!r}; required: "
+                + ", ".join(s.name for s in self.param_spec if not s.optional)
+            )
+        values: dict[str, Any] = {}
+        lengths: dict[str, int] = {}
+        for name, raw in params.items():
+            spec = specs[name]
+            arr = np.asarray(raw, dtype=np.float64) if not isinstance(raw, str) else None
+            if arr is None or arr.ndim > 1:
+                raise ModelError(f"{self.label}: parameter {name!r} must be a number or a list")
+            if arr.ndim == 1:
+                if not spec.per_channel:
+                    raise ModelError(
+                        f"{self.label}: parameter {name!r} is shared by all channels; "
+                        f"give one number, not {arr.size}"
+                    )
+                if arr.size == 0:
+                    raise ModelError(f"{self.label}: parameter {name!r} is an empty list")
+                lengths[name] = arr.size
+            if not np.all(np.isfinite(arr)):
+                raise ModelError(f"{self.label}: parameter {name!r} must be finite, got {raw!r}")
+            if np.any(arr < spec.lower) or np.any(arr > spec.upper):
+                raise ModelError(
+                    f"{self.label}: parameter {name!r} = {raw!r} is outside its bounds "
+                    f"[{spec.lower:g}, {spec.upper:g}]"
+                )
+            values[name] = arr
+        distinct = set(lengths.values())
+        if len(distinct) > 1:
+            desc = ", ".join(f"{k} has {v}" for k, v in lengths.items())
+            raise ModelError(f"{self.label}: per-channel parameters disagree in length ({desc})")
+        c = distinct.pop() if distinct else 1
+        if channels is not None:
+            if c not in (1, channels):
+                raise ModelError(
+                    f"{self.label}: per-channel parameters have {c} channels, expected {channels}"
+                )
+            c = channels
+        p: dict[str, Any] = {}
+        for name, arr in values.items():
+            if specs[name].per_channel:
+                p[name] = np.broadcast_to(arr, (c,)) if arr.ndim == 0 else arr
+            else:
+                p[name] = float(arr)
+        return p, c
+
+    # implementation hooks ----------------------------------------------------
+    def _masked(self, pair: Pair, p: Mapping[str, Any], c: int) -> np.ndarray:
+        """f_r channel-major, shape (C, N), exactly 0 for invalid pairs."""
+        out = self._eval(pair, p, c)
+        if not pair.all_valid:
+            out *= pair.valid
+        return out
+
+    def _eval(self, pair: Pair, p: Mapping[str, Any], c: int) -> np.ndarray:
+        """f_r for every pair (invalid ones hold harmless values), channel-major (C, N)."""
+        raise NotImplementedError
+
+
+def weighted(lobe: np.ndarray, weight: np.ndarray, offset: np.ndarray | None = None) -> np.ndarray:
+    """offset + weight * lobe, channel-major (C, N), from (C,) weights and an (N,) lobe."""
+    out = np.multiply.outer(weight, lobe)
+    if offset is not None:
+        out += offset[:, None]
+    return out
+
+
+def lobe_plus_diffuse(kd: np.ndarray, ks: np.ndarray, lobe: np.ndarray) -> np.ndarray:
+    """kd + ks * lobe as an (N, C) array, from (C,) weights and an (N,) lobe."""
+    out = np.multiply.outer(lobe, ks)
+    out += kd
+    return out
+
+
+def scaled(weight: np.ndarray, lobe: np.ndarray) -> np.ndarray:
+    """weight * lobe as an (N, C) array, from (C,) weights and an (N,) lobe."""
+    return np.multiply.outer(lobe, weight)
+
+
+class Sum(Model):
+    """A sum of models: ``get("lambert+ggx")``.
+
+    Parameters keep their own names; where two terms share a name, the later
+    term's parameter is prefixed with its model's name (``retro.n``).
+    """
+
+    def __init__(self, terms: Sequence[Model]) -> None:
+        super().__init__()
+        self.terms = tuple(terms)
+        self.name = "+".join(t.name for t in self.terms)
+        self.options = {k: v for t in self.terms for k, v in t.options.items()}
+        self.reciprocal = all(t.reciprocal for t in self.terms)
+        specs: list[ParamSpec] = []
+        self._routes: list[dict[str, str]] = []  # per term: global name -> local name
+        taken: set[str] = set()
+        for term in self.terms:
+            route: dict[str, str] = {}
+            for spec in term.param_spec:
+                name = spec.name
+                if name in taken:
+                    name = f"{term.name}.{spec.name}"
+                if name in taken:
+                    raise ModelError(
+                        f"{self.name}: parameter {spec.name!r} of {term.name!r} is ambiguous; "
+                        "a sum may repeat a model at most twice"
+                    )
+                taken.add(name)
+                route[name] = spec.name
+                specs.append(spec.renamed(name))
+            self._routes.append(route)
+        self.param_spec = tuple(specs)
+
+    @property
+    def label(self) -> str:
+        return "+".join(t.label for t in self.terms)
+
+    def split(self, params: Params) -> list[tuple[Model, dict[str, Any]]]:
+        """Each term with its own parameters under their local names."""
+        return [
+            (term, {local: params[g] for g, local in route.items() if g in params})
+            for term, route in zip(self.terms, self._routes, strict=True)
+        ]
+
+    def resolve(self, params: Params, channels: int | None = None) -> tuple[dict[str, Any], int]:
+        # Validate under the sum's own names first, so errors name them; this also
+        # fixes the common channel count C that every term is broadcast to.
+        _, c = super().resolve(params, channels)
+        resolved = [term.resolve(local, c)[0] for term, local in self.split(params)]
+        return {"__terms__": resolved}, c
+
+    def _eval(self, pair: Pair, p: Mapping[str, Any], c: int) -> np.ndarray:
+        parts = zip(self.terms, p["__terms__"], strict=True)
+        term, tp = next(parts)
+        out = term._eval(pair, tp, c)
+        for term, tp in parts:
+            out += term._eval(pair, tp, c)
+        return out
+
+    def is_isotropic(self, params: Params) -> bool:
+        return all(t.is_isotropic(local) for t, local in self.split(params))
