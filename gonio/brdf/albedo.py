@@ -12,7 +12,9 @@ Decisions
   the finest intervals are a quarter of the lobe width, the coarsest reach the
   domain's ends, so both the peak and the broad remainder are integrated with
   smooth, well-resolved pieces. The horizon theta = pi/2 is an interval end,
-  never cut through.
+  never cut through. Half-vector lobes are graded in azimuth by their width
+  across the plane of incidence, which shrinks with cos theta_o: at a grazing
+  view a GGX lobe of alpha 1e-4 is 2e-6 rad wide there.
 * A sum of models is integrated term by term, each around its own lobe (a
   mirror lobe and a retro lobe sit pi apart in azimuth).
 * ``n_samples`` is the approximate number of model evaluations per view
@@ -89,8 +91,10 @@ def _single(model: Model, params: Params, wo: np.ndarray, n_samples: int, c: int
     else:
         tc, pc = theta_o, phi_o
     width = min(1.0, lobe.width)
-    t_breaks = _graded(tc, width, 0.0, 0.5 * math.pi)
-    p_width = min(1.0, width / max(math.sin(tc), width))
+    # theta_o is an interval end too: models switch branches there (Oren-Nayar).
+    t_breaks = np.union1d(_graded(tc, width, 0.0, 0.5 * math.pi), [theta_o])
+    across = width * max(wo[2], 1e-12) if lobe.half_vector else width
+    p_width = min(1.0, across / max(math.sin(tc), across))
     p_breaks = _graded(pc, p_width, pc - math.pi, pc + math.pi)
     intervals = (len(t_breaks) - 1) * (len(p_breaks) - 1)
     m = int(np.clip(math.sqrt(n_samples / intervals), 4, 48))

@@ -114,10 +114,14 @@ class Lobe:
     ``centre`` is ``"normal"`` (a broad, diffuse-like model), ``"mirror"`` (a lobe
     around the mirror direction of w_o) or ``"retro"`` (a lobe around w_o itself);
     ``width`` is the lobe's angular half-width in radians (at most 1).
+    ``half_vector`` marks a lobe defined through the half vector (microfacet,
+    Ward, Blinn-Phong): mapped to w_i it is narrower across the plane of
+    incidence by cos theta_d, which at grazing views is a large factor.
     """
 
     centre: Literal["normal", "mirror", "retro"]
     width: float
+    half_vector: bool = False
 
 
 def _as_directions(w: Any, name: str) -> np.ndarray:

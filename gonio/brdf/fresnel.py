@@ -62,9 +62,11 @@ def dielectric(cos: Any, eta: Any) -> np.ndarray:
     eta = np.asarray(eta, dtype=np.float64)
     e2m1 = (eta - 1.0) * (eta + 1.0)  # eta^2 - 1 without cancellation near eta = 1
     g2 = e2m1 + c * c
-    tir = g2 <= 0.0
-    g = np.sqrt(np.where(tir, 1.0, g2))
-    gpc = g + c
+    # At and past the critical angle (only possible for eta < 1) everything reflects.
+    tir = (g2 <= 0.0) & (eta < 1.0)
+    g = np.sqrt(np.maximum(g2, 0.0))
+    # g + c = 0 only at cos = 0 with eta = 1 (no interface): then g - c = 0 and F = 0.
+    gpc = np.where(tir, 1.0, np.maximum(g + c, 1e-300))
     gmc = e2m1 / gpc  # = g - c, stable as eta -> 1
     a = c * gpc - 1.0
     b = c * gmc + 1.0

@@ -114,7 +114,7 @@ class _Microfacet(Model):
         self.param_spec = (ALPHA, *fresnel_params(fresnel))
 
     def lobe(self, p: Mapping[str, Any]) -> Lobe:
-        return Lobe("mirror", min(1.0, 2.0 * p["alpha"]))
+        return Lobe("mirror", min(1.0, 2.0 * p["alpha"]), half_vector=True)
 
     def _eval(self, pair: Pair, p: Mapping[str, Any], c: int) -> np.ndarray:
         alpha = p["alpha"]
@@ -157,7 +157,7 @@ class CookTorrance(Model):
     param_spec = (M, F0)
 
     def lobe(self, p: Mapping[str, Any]) -> Lobe:
-        return Lobe("mirror", min(1.0, 2.0 * p["m"]))
+        return Lobe("mirror", min(1.0, 2.0 * p["m"]), half_vector=True)
 
     def _eval(self, pair: Pair, p: Mapping[str, Any], c: int) -> np.ndarray:
         m = p["m"]

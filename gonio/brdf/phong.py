@@ -92,7 +92,7 @@ class BlinnPhong(Model):
     param_spec = (RHO_D, RHO_S, N)
 
     def lobe(self, p: Mapping[str, Any]) -> Lobe:
-        return Lobe("mirror", min(1.0, 2.0 / math.sqrt(p["n"])))
+        return Lobe("mirror", min(1.0, 2.0 / math.sqrt(p["n"])), half_vector=True)
 
     def _eval(self, pair: Pair, p: Mapping[str, Any], c: int) -> np.ndarray:
         n = p["n"]

@@ -44,7 +44,7 @@ class Ward(Model):
 
     def lobe(self, p: Mapping[str, Any]) -> Lobe:
         ay = p.get("alpha_y", p["alpha_x"])
-        return Lobe("mirror", min(1.0, 2.0 * min(p["alpha_x"], ay)))
+        return Lobe("mirror", min(1.0, 2.0 * min(p["alpha_x"], ay)), half_vector=True)
 
     def _eval(self, pair: Pair, p: Mapping[str, Any], c: int) -> np.ndarray:
         ax = p["alpha_x"]

@@ -1,0 +1,225 @@
+"""The ``gonio`` command.
+
+Every command that prints a result takes ``--json`` and then prints exactly one
+JSON object on stdout (progress, if any, goes to stderr). A
+:class:`~gonio.errors.GonioError` becomes one line on stderr and exit code 2;
+any other exception is a bug and keeps its traceback.
+
+Commands grow with the issues that build them: ``demo``, ``models`` and
+``bench brdf`` exist now; ``plan``, ``acquire``, ``fit``, ``export``,
+``report``, ``calib`` and ``shutter`` arrive with the planner, acquisition,
+fitter and calibration.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from gonio import __version__, brdf
+from gonio.errors import GonioError
+
+app = typer.Typer(
+    name="gonio",
+    help="Gonioreflectometer control, shutter-budgeted acquisition and BRDF fitting.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+bench_app = typer.Typer(help="Benchmarks: figures and ratios against a baseline in the same run.")
+app.add_typer(bench_app, name="bench")
+
+# Piped output (a log, CI) gets a width that fits the tables instead of rich's 80.
+out = Console(width=None if sys.stdout.isatty() else 120)
+err = Console(stderr=True)
+
+JsonFlag = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+
+# The demo's materials: each registered model at representative parameters.
+DEMO_MATERIALS: tuple[tuple[str, str, dict[str, str], dict[str, Any]], ...] = (
+    ("matte white", "lambert", {}, {"rho": 0.9}),
+    ("rough clay", "oren-nayar", {}, {"rho": 0.8, "roughness": 0.5}),
+    ("plastic", "lambert+ggx", {}, {"rho": [0.6, 0.1, 0.1], "alpha": 0.1, "f0": 0.04}),
+    (
+        "gold",
+        "ggx",
+        {"fresnel": "conductor"},
+        {"alpha": 0.2, "eta": [0.18, 0.42, 1.37], "k": [3.42, 2.35, 1.77]},
+    ),
+    ("glass, frosted", "beckmann", {"fresnel": "dielectric"}, {"alpha": 0.3, "eta": 1.5}),
+    ("near mirror", "ggx", {}, {"alpha": 0.01, "f0": 0.95}),
+    ("brushed metal", "ward", {}, {"rho_s": 0.8, "alpha_x": 0.05, "alpha_y": 0.3}),
+    ("classic Cook-Torrance", "cook-torrance", {}, {"m": 0.3, "f0": 0.5}),
+    ("Phong, normalised", "phong", {}, {"rho_d": 0.4, "rho_s": 0.5, "n": 100.0}),
+    ("Phong, reciprocal", "phong-reciprocal", {}, {"k_d": 0.2, "k_s": 1.0, "n": 10.0}),
+    ("Phong, original", "phong-original", {}, {"k_d": 0.1, "k_s": 1.0, "n": 10.0}),
+    ("Blinn-Phong", "blinn-phong", {}, {"rho_d": 0.4, "rho_s": 0.5, "n": 100.0}),
+    ("road sign", "lambert+retro", {}, {"rho": 0.3, "rho_r": 0.6, "n": 200.0}),
+)
+DEMO_VIEWS_DEG = (0.0, 30.0, 60.0, 80.0, 89.0)
+
+
+def _view(deg: float) -> np.ndarray:
+    t = math.radians(deg)
+    return np.array([math.sin(t), 0.0, math.cos(t)])
+
+
+def _emit(payload: dict[str, Any]) -> None:
+    sys.stdout.write(json.dumps(payload) + "\n")
+
+
+@app.command()
+def demo(as_json: JsonFlag = False) -> None:
+    """Directional albedo of a set of materials, one per model, seen from five angles.
+
+    A material reflecting more than it receives (albedo > 1) is flagged: the
+    empirical Phong variants do, the physically based models never do.
+    """
+    rows = []
+    for label, name, options, params in DEMO_MATERIALS:
+        model = brdf.get(name, **options)
+        albedos = [brdf.albedo(model, params, _view(d)) for d in DEMO_VIEWS_DEG]
+        rows.append(
+            {
+                "material": label,
+                "model": model.label,
+                "reciprocal": model.reciprocal,
+                "albedo": {
+                    f"{d:g}": a.tolist() for d, a in zip(DEMO_VIEWS_DEG, albedos, strict=True)
+                },
+                "max_albedo": float(max(np.max(a) for a in albedos)),
+            }
+        )
+    if as_json:
+        _emit({"views_deg": list(DEMO_VIEWS_DEG), "materials": rows})
+        return
+    table = Table(title="Directional albedo (mean over channels) by view angle theta_o")
+    table.add_column("material")
+    table.add_column("model")
+    for d in DEMO_VIEWS_DEG:
+        table.add_column(f"{d:g} deg", justify="right")
+    table.add_column("reciprocal", justify="center")
+    for row in rows:
+        cells = []
+        for d in DEMO_VIEWS_DEG:
+            a = float(np.mean(row["albedo"][f"{d:g}"]))
+            cells.append(f"[bold red]{a:.3f}[/]" if a > 1.0 + 1e-9 else f"{a:.3f}")
+        table.add_row(
+            row["material"], row["model"], *cells, "yes" if row["reciprocal"] else "[red]no[/]"
+        )
+    out.print(table)
+    out.print("[bold red]red[/]: reflects more energy than it receives.")
+
+
+@app.command()
+def models(as_json: JsonFlag = False) -> None:
+    """List the registered BRDF models, their options and parameters."""
+    entries = []
+    for name, entry in brdf.MODELS.items():
+        model = brdf.get(name)
+        entries.append(
+            {
+                "name": name,
+                "options": {k: list(v) for k, v in entry.options.items()},
+                "reciprocal": model.reciprocal,
+                "params": [
+                    {
+                        "name": s.name,
+                        "default": s.default,
+                        "lower": s.lower,
+                        "upper": s.upper,
+                        "scale": s.scale,
+                        "per_channel": s.per_channel,
+                        "optional": s.optional,
+                        "unit": s.unit,
+                        "doc": s.doc,
+                    }
+                    for s in model.param_spec
+                ],
+            }
+        )
+    if as_json:
+        _emit({"models": entries})
+        return
+    table = Table(title="BRDF models (parameters shown for the default options)")
+    table.add_column("model")
+    table.add_column("options")
+    table.add_column("parameters  (c) = per channel")
+    for e in entries:
+        params = ", ".join(
+            f"{p['name']}{' (c)' if p['per_channel'] else ''}{'?' if p['optional'] else ''}"
+            f" [{p['lower']:g}, {p['upper']:g}]"
+            for p in e["params"]
+        )
+        opts = "; ".join(f"{k}: {' | '.join(v)}" for k, v in e["options"].items())
+        table.add_row(e["name"], opts, params)
+    out.print(table)
+
+
+@bench_app.command("brdf")
+def bench_brdf(
+    n: Annotated[int, typer.Option(min=1000, help="Direction pairs per evaluation.")] = 1_000_000,
+    repeat: Annotated[int, typer.Option(min=1, help="Timings per model; the best is kept.")] = 3,
+    model: Annotated[str | None, typer.Option(help="Only this model (name or label).")] = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Evaluations per second of every model, against an inline numpy twin of its formula."""
+    from gonio import bench
+
+    if model is not None and not any(model in (c.name, c.label) for c in bench.BRDF_CASES):
+        labels = ", ".join(c.label for c in bench.BRDF_CASES)
+        raise GonioError(f"--model {model!r} is not benchmarked; accepted: {labels}")
+    with err.status("benchmarking") as status:
+        rows = bench.bench_brdf(
+            n, repeat, only=model, progress=lambda label: status.update(f"benchmarking {label}")
+        )
+    if as_json:
+        _emit({"benchmark": "brdf", "n": n, "repeat": repeat, "rows": [r.as_dict() for r in rows]})
+        return
+    table = Table(title=f"BRDF evaluation, {n:,} direction pairs, best of {repeat}")
+    table.add_column("model")
+    table.add_column("gonio  M evals/s", justify="right")
+    table.add_column("inline numpy  M evals/s", justify="right")
+    table.add_column("ratio (target <= 1.5)", justify="right")
+    for r in rows:
+        ratio = f"{r.ratio:.2f}" if r.ratio <= 1.5 else f"[bold red]{r.ratio:.2f}[/]"
+        table.add_row(r.label, f"{r.model_rate / 1e6:.1f}", f"{r.inline_rate / 1e6:.1f}", ratio)
+    out.print(table)
+    out.print(
+        "ratio = gonio's time / the inline formula's time on the same arrays (1.0 = no overhead)"
+    )
+
+
+def _version(value: bool) -> None:
+    if value:
+        out.print(f"gonio {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+    ] = False,
+) -> None:
+    """gonio: measure, simulate and fit BRDFs."""
+
+
+def main() -> None:
+    """Console entry point: GonioError -> one line on stderr, exit code 2."""
+    try:
+        app()
+    except GonioError as exc:
+        err.print(f"gonio: error: {exc}", markup=False, highlight=False, soft_wrap=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()
