@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from gonio import brdf
 
 
@@ -29,10 +31,7 @@ def test_demo_json_is_one_object_with_every_material_and_flags_the_non_conservin
     for name in brdf.names():
         assert any(name in used.split("+") for used in models_used), name
     assert rows["Phong, reciprocal"]["max_albedo"] > 1.0
-    assert (
-        rows["matte white"]["max_albedo"] == 0.9
-        or abs(rows["matte white"]["max_albedo"] - 0.9) < 1e-9
-    )
+    assert rows["matte white"]["max_albedo"] == pytest.approx(0.9, rel=1e-9)
     assert rows["Phong, original"]["reciprocal"] is False
 
 
