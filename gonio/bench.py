@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.special import erf
 
 from gonio import brdf
 
@@ -142,10 +141,10 @@ def _inline_beckmann(wi, wo):
     h = _half(wi, wo)
     d = _beckmann_d(h[:, 2], alpha * alpha)
 
-    def g1(w):
+    def g1(w):  # Walter's rational approximation, the model's default
         c = w[:, 2]
         a = c / (alpha * np.sqrt(1 - c * c))
-        return 2 / (1 + erf(a) + np.exp(-a * a) / (a * np.sqrt(np.pi)))
+        return np.where(a < 1.6, (3.535 * a + 2.181 * a * a) / (1 + 2.276 * a + 2.577 * a * a), 1.0)
 
     lobe = d * g1(wi) * g1(wo) / (4 * wi[:, 2] * wo[:, 2])
     return lobe[:, None] * _schlick(np.sum(wi * h, axis=1), np.array([0.9, 0.6, 0.3]))

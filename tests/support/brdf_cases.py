@@ -17,7 +17,7 @@ CONFIGS: list[tuple[str, dict[str, str], dict[str, object]]] = [
     ("phong", {}, {"rho_d": [0.2, 0.3, 0.4], "rho_s": 0.4, "n": 30.0}),
     ("blinn-phong", {}, {"rho_d": [0.2, 0.3, 0.4], "rho_s": 0.4, "n": 30.0}),
     ("beckmann", {}, {"alpha": 0.3, "f0": [0.9, 0.6, 0.3]}),
-    ("beckmann", {"g1": "walter"}, {"alpha": 0.3, "f0": [0.9, 0.6, 0.3]}),
+    ("beckmann", {"g1": "exact"}, {"alpha": 0.3, "f0": [0.9, 0.6, 0.3]}),
     ("beckmann", {"fresnel": "dielectric"}, {"alpha": 0.3, "eta": 1.5}),
     ("ggx", {}, {"alpha": 0.3, "f0": [0.9, 0.6, 0.3]}),
     (

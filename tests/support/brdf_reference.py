@@ -98,7 +98,7 @@ def beckmann_g1(w, a, walter=False):
     return 2 / (1 + erf(b) + np.exp(-(b**2)) / (b * np.sqrt(np.pi)))
 
 
-def microfacet(wi, wo, params, distribution, fresnel="schlick", g1="exact"):
+def microfacet(wi, wo, params, distribution, fresnel="schlick", g1="walter"):
     a = params["alpha"]
     h = half(wi, wo)
     th = np.arccos(h[:, 2])

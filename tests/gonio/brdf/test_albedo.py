@@ -123,9 +123,9 @@ def test_energy_conserving_models_never_reflect_more_than_they_receive(name, opt
     assert max_albedo(name, grid, options) <= 1.0 + 1e-6
 
 
-def test_walters_beckmann_approximation_stays_within_half_a_percent_of_energy_conservation():
+def test_beckmann_with_the_exact_smith_term_conserves_energy_too():
     grid = [{"alpha": a, "f0": 1.0} for a in ALPHAS]
-    assert max_albedo("beckmann", grid, {"g1": "walter"}) <= 1.005
+    assert max_albedo("beckmann", grid, {"g1": "exact"}) <= 1.0 + 1e-6
 
 
 def test_phong_reciprocal_can_reflect_more_than_it_receives():

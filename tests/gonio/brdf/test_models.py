@@ -195,7 +195,7 @@ EXTREMES = (
     + [("blinn-phong", {}, {"rho_d": 0.5, "rho_s": 0.5, "n": n}) for n in N_VALUES]
     + [("retro", {}, {"rho_r": 1.0, "n": n}) for n in N_VALUES]
     + [(d, {}, {"alpha": a, "f0": [0.0, 1.0]}) for d in ("ggx", "beckmann") for a in ALPHAS]
-    + [("beckmann", {"g1": "walter"}, {"alpha": a, "f0": 1.0}) for a in ALPHAS]
+    + [("beckmann", {"g1": "exact"}, {"alpha": a, "f0": 1.0}) for a in ALPHAS]
     + [("cook-torrance", {}, {"m": a, "f0": [0.0, 1.0]}) for a in ALPHAS]
     + [
         (d, {"fresnel": "conductor"}, {"alpha": a, "eta": [0.01, 1.0, 10.0], "k": [0, 10, 20]})

@@ -118,7 +118,7 @@ def test_options_go_to_the_terms_that_accept_them():
         (lambda: brdf.get("lambert+"), "unknown BRDF model ''"),
         (lambda: brdf.get("lambert", fresnel="schlick"), "takes no option 'fresnel'"),
         (lambda: brdf.get("ggx", fresnel="metal"), "not one of schlick, conductor, dielectric"),
-        (lambda: brdf.get("ggx", g1="walter"), "accepted: fresnel"),
+        (lambda: brdf.get("ggx", g1="exact"), "accepted: fresnel"),
     ],
 )
 def test_bad_names_and_options_are_model_errors_that_list_what_is_accepted(call, fragment):
