@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from gonio import brdf
+from gonio.geometry import spherical_to_cartesian
 
 __all__ = ["BRDF_CASES", "BenchRow", "bench_brdf", "random_pairs"]
 
@@ -38,10 +39,8 @@ def random_pairs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
 
     def hemi() -> np.ndarray:
-        z = rng.uniform(1e-6, 1.0, n)
-        phi = rng.uniform(0.0, 2.0 * math.pi, n)
-        r = np.sqrt(1.0 - z * z)
-        return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+        theta = np.arccos(rng.uniform(1e-6, 1.0, n))
+        return spherical_to_cartesian(theta, rng.uniform(0.0, 2.0 * math.pi, n))
 
     return hemi(), hemi()
 

@@ -28,9 +28,9 @@ Decisions
   whitespace, so every name is a valid CSV column suffix.  Defaults (see
   :func:`default_channels`): ``("f",)`` for one channel, ``("r", "g", "b")`` for
   three, ``("c0", "c1", ...)`` otherwise.
-* Angles: ``theta = arctan2(hypot(x, y), z)`` in [0, pi] (stable at the poles)
-  and ``phi = arctan2(y, x)`` folded into [0, 2 pi), never -0.0.  At a pole phi
-  is 0.  :meth:`BRDFSamples.from_angles` accepts any finite angles;
+* Angles come from :mod:`gonio.geometry`: theta in [0, pi] (stable at the
+  poles) and phi in [0, 2 pi), never -0.0, 0 at a pole.
+  :meth:`BRDFSamples.from_angles` accepts any finite angles;
   :meth:`BRDFSamples.angles` returns these canonical ones.
 * CSV columns: a single channel named ``"f"`` is written ``f`` / ``sigma``;
   any other channel ``c`` is ``f_c`` / ``sigma_c``.  The ``pose`` column is
@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 
 from gonio.errors import DataError
+from gonio.geometry import cartesian_to_spherical, spherical_to_cartesian
 
 __all__ = [
     "ANGLE_COLUMNS",
@@ -75,7 +76,6 @@ __all__ = [
 ANGLE_COLUMNS = ("theta_i", "phi_i", "theta_o", "phi_o")
 
 _UNIT_TOLERANCE = 1e-6
-_TWO_PI = 2.0 * np.pi
 _CHANNEL_NAME = re.compile(r"[^\s,\"'#]+")
 _CSV_GRAMMAR = (
     "theta_i,phi_i,theta_o,phi_o, then one value column per channel (f for a single "
@@ -137,26 +137,6 @@ def csv_columns(channels: Sequence[str], with_sigma: bool, with_pose: bool = Tru
         *(sigmas if with_sigma else []),
         *(["pose"] if with_pose else []),
     ]
-
-
-# --------------------------------------------------------------------------- geometry
-
-
-def _directions(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """Unit vectors (N, 3) from polar angle ``theta`` and azimuth ``phi`` in radians."""
-    sin_theta = np.sin(theta)
-    return np.stack([sin_theta * np.cos(phi), sin_theta * np.sin(phi), np.cos(theta)], axis=-1)
-
-
-def _spherical(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Polar angle in [0, pi] and azimuth in [0, 2 pi), radians, of vectors (N, 3)."""
-    theta = np.arctan2(np.hypot(v[:, 0], v[:, 1]), v[:, 2])
-    phi = np.arctan2(v[:, 1], v[:, 0])
-    phi = np.where(phi < 0.0, phi + _TWO_PI, phi)
-    # A tiny negative azimuth plus 2 pi rounds to 2 pi; fold it to 0.  Adding 0.0
-    # turns -0.0 into +0.0.
-    phi = np.where(phi >= _TWO_PI, 0.0, phi) + 0.0
-    return theta, phi
 
 
 # --------------------------------------------------------------------------- validation
@@ -514,8 +494,8 @@ class BRDFSamples:
             _check_finite(name, array)
         ti, pi, to, po = angles
         return cls(
-            wi=_directions(ti, pi),
-            wo=_directions(to, po),
+            wi=spherical_to_cartesian(ti, pi),
+            wo=spherical_to_cartesian(to, po),
             value=value,
             sigma=sigma,
             pose=pose,
@@ -531,8 +511,8 @@ class BRDFSamples:
             Polar angles in [0, pi] and azimuths in [0, 2 pi); the azimuth is 0
             at a pole.
         """
-        theta_i, phi_i = _spherical(self.wi)
-        theta_o, phi_o = _spherical(self.wo)
+        theta_i, phi_i = cartesian_to_spherical(self.wi)
+        theta_o, phi_o = cartesian_to_spherical(self.wo)
         return theta_i, phi_i, theta_o, phi_o
 
     # ------------------------------------------------------------------ CSV

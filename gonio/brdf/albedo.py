@@ -31,6 +31,7 @@ import numpy as np
 
 from gonio.brdf.base import Model, Pair, Params, Sum
 from gonio.errors import ModelError
+from gonio.geometry import cartesian_to_spherical, spherical_to_cartesian
 
 __all__ = ["DEFAULT_SAMPLES", "albedo"]
 
@@ -82,8 +83,7 @@ def _single(model: Model, params: Params, wo: np.ndarray, n_samples: int, c: int
         return np.zeros(c)
     p, _ = model.resolve(params, c)
     lobe = model.lobe(p)
-    theta_o = math.atan2(math.hypot(wo[0], wo[1]), wo[2])
-    phi_o = math.atan2(wo[1], wo[0])
+    theta_o, phi_o = (float(a) for a in cartesian_to_spherical(wo))
     if lobe.centre == "normal":
         tc, pc = 0.0, 0.0
     elif lobe.centre == "mirror":
@@ -100,13 +100,9 @@ def _single(model: Model, params: Params, wo: np.ndarray, n_samples: int, c: int
     m = int(np.clip(math.sqrt(n_samples / intervals), 4, 48))
     theta, wt = _composite(t_breaks, m)
     phi, wp = _composite(p_breaks, m)
-    st, ct = np.sin(theta), np.cos(theta)
-    wi = np.empty((theta.size, phi.size, 3))
-    wi[..., 0] = st[:, None] * np.cos(phi)[None, :]
-    wi[..., 1] = st[:, None] * np.sin(phi)[None, :]
-    wi[..., 2] = ct[:, None]
-    f = model._masked(Pair(wi.reshape(-1, 3), wo[None, :]), p, c)
-    weights = np.multiply.outer(wt * ct * st, wp).ravel()
+    wi = spherical_to_cartesian(theta[:, None], phi[None, :]).reshape(-1, 3)
+    f = model._masked(Pair(wi, wo[None, :]), p, c)
+    weights = np.multiply.outer(wt * np.cos(theta) * np.sin(theta), wp).ravel()
     return f @ weights
 
 
