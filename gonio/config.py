@@ -383,22 +383,24 @@ _SHUTTER_TEXT = "'mechanical' or 'electronic'"
 _LIFE_TEXT = "an integer > 0, the rated shutter actuations"
 
 
-class SimCameraConfig(ConfigModel):
+class _CameraBase(ConfigModel):
+    """What every camera table has: the body's identity and its shutter."""
+
+    serial: str = Field(min_length=1, description=_SERIAL_TEXT)
+    shutter: ShutterKind = Field("mechanical", description=_SHUTTER_TEXT)
+    rated_life: int = Field(100_000, gt=0, description=_LIFE_TEXT)
+
+
+class SimCameraConfig(_CameraBase):
     """``[camera] kind = "sim"``: the rendering camera."""
 
     kind: Literal["sim"] = Field(description="'sim' or 'gphoto2'")
-    serial: str = Field(min_length=1, description=_SERIAL_TEXT)
-    shutter: ShutterKind = Field("mechanical", description=_SHUTTER_TEXT)
-    rated_life: int = Field(100_000, gt=0, description=_LIFE_TEXT)
 
 
-class Gphoto2CameraConfig(ConfigModel):
+class Gphoto2CameraConfig(_CameraBase):
     """``[camera] kind = "gphoto2"``: a body driven through libgphoto2."""
 
     kind: Literal["gphoto2"] = Field(description="'sim' or 'gphoto2'")
-    serial: str = Field(min_length=1, description=_SERIAL_TEXT)
-    shutter: ShutterKind = Field("mechanical", description=_SHUTTER_TEXT)
-    rated_life: int = Field(100_000, gt=0, description=_LIFE_TEXT)
     model: str | None = Field(None, description="a string, the camera model gphoto2 reports")
 
 
