@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/gonio demo
+	$(BIN)/gonio demo --plot demo-lobes.png
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

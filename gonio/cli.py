@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
@@ -76,7 +77,13 @@ def _emit(payload: dict[str, Any]) -> None:
 
 
 @app.command()
-def demo(as_json: JsonFlag = False) -> None:
+def demo(
+    plot: Annotated[
+        Path | None,
+        typer.Option(help="Also draw each material's lobe (light at 45 deg) into this PNG."),
+    ] = None,
+    as_json: JsonFlag = False,
+) -> None:
     """Directional albedo of a set of materials, one per model, seen from five angles.
 
     A material reflecting more than it receives (albedo > 1) is flagged: the
@@ -97,8 +104,19 @@ def demo(as_json: JsonFlag = False) -> None:
                 "max_albedo": float(max(np.max(a) for a in albedos)),
             }
         )
+    if plot is not None:
+        from gonio import plots
+
+        lobes = [
+            plots.plane_of_incidence(brdf.get(name, **options), params, math.radians(45), label)
+            for label, name, options, params in DEMO_MATERIALS
+        ]
+        plots.write_lobes_png(lobes, plot)
     if as_json:
-        _emit({"views_deg": list(DEMO_VIEWS_DEG), "materials": rows})
+        payload: dict[str, Any] = {"views_deg": list(DEMO_VIEWS_DEG), "materials": rows}
+        if plot is not None:
+            payload["plot"] = str(plot)
+        _emit(payload)
         return
     table = Table(title="Directional albedo (mean over channels) by view angle theta_o")
     table.add_column("material")
@@ -116,6 +134,8 @@ def demo(as_json: JsonFlag = False) -> None:
         )
     out.print(table)
     out.print("[bold red]red[/]: reflects more energy than it receives.")
+    if plot is not None:
+        out.print(f"lobes in the plane of incidence, light at 45 deg: {plot}")
 
 
 @app.command()

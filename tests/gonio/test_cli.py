@@ -81,3 +81,18 @@ def test_a_bad_option_value_is_a_usage_error_with_exit_code_2():
     run = gonio("bench", "brdf", "--n", "10")
     assert run.returncode == 2
     assert "Traceback" not in run.stderr
+
+
+def test_demo_draws_the_lobes_when_asked(tmp_path):
+    target = tmp_path / "lobes.png"
+    run = gonio("demo", "--plot", str(target), "--json")
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout)["plot"] == str(target)
+    assert target.stat().st_size > 1000
+
+
+def test_demo_plot_into_a_missing_folder_is_one_line_and_exit_code_2(tmp_path):
+    run = gonio("demo", "--plot", str(tmp_path / "nowhere" / "lobes.png"))
+    assert run.returncode == 2
+    assert len(run.stderr.strip().splitlines()) == 1
+    assert "cannot write the plot" in run.stderr

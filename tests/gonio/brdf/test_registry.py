@@ -175,3 +175,10 @@ def test_defaults_evaluate():
     for name in DOCUMENTED:
         m = brdf.get(name)
         assert np.isfinite(m.eval(WI, WO, m.defaults())).all()
+
+
+def test_a_sum_may_repeat_a_model_once_and_not_twice():
+    twice = brdf.get("ggx+ggx")
+    assert list(twice.param_names) == ["alpha", "f0", "ggx.alpha", "ggx.f0"]
+    with pytest.raises(ModelError, match="ambiguous"):
+        brdf.get("ggx+ggx+ggx")
