@@ -9,8 +9,12 @@ of the per-channel values (1 when all are scalars).
 Decisions
 ---------
 * Directions are taken as given (unit vectors in the sample frame, +z the
-  normal). They are not renormalised: that would cost a pass over the data on
-  every call, and every producer in gonio already makes unit vectors.
+  normal). They are not renormalised: that would cost several passes over the
+  data on every call, and every producer in gonio already makes unit vectors.
+  They are checked to be finite by one BLAS dot product per array (a NaN or an
+  infinity anywhere makes w.w non-finite, at a tenth of the cost of
+  ``isfinite``): a NaN direction is a bug upstream, and it gets a ModelError
+  rather than a NaN or a silent 0 in return.
 * Invalid pairs (either direction at or below the horizon) are replaced by the
   normal before any formula runs and masked to 0 at the end, so no formula ever
   sees a degenerate configuration (wi = -wo, a zero half vector) and no
@@ -32,6 +36,7 @@ Decisions
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -133,6 +138,17 @@ def _as_directions(w: Any, name: str) -> np.ndarray:
     return arr
 
 
+def _check_finite(w: np.ndarray, name: str) -> np.ndarray:
+    flat = np.ascontiguousarray(w).reshape(-1)
+    if math.isfinite(float(flat @ flat)):  # BLAS raises no floating-point errors
+        return w
+    bad = ~np.isfinite(w).all(axis=1) | (np.abs(w) > 2.0).any(axis=1)
+    row = int(np.flatnonzero(bad)[0])
+    raise ModelError(
+        f"{name}[{row}] = {w[row].tolist()} is not a unit vector; expected unit vectors"
+    )
+
+
 class Pair:
     """The geometry of N direction pairs, computed lazily and shared by models.
 
@@ -141,8 +157,8 @@ class Pair:
     """
 
     def __init__(self, wi: Any, wo: Any) -> None:
-        wi = _as_directions(wi, "wi")
-        wo = _as_directions(wo, "wo")
+        wi = _check_finite(_as_directions(wi, "wi"), "wi")
+        wo = _check_finite(_as_directions(wo, "wo"), "wo")
         if wi.shape != wo.shape:
             if wi.shape[0] == 1:
                 wi = np.broadcast_to(wi, wo.shape)

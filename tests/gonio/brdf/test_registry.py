@@ -182,3 +182,22 @@ def test_a_sum_may_repeat_a_model_once_and_not_twice():
     assert list(twice.param_names) == ["alpha", "f0", "ggx.alpha", "ggx.f0"]
     with pytest.raises(ModelError, match="ambiguous"):
         brdf.get("ggx+ggx+ggx")
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e200])
+@pytest.mark.parametrize("component", [0, 2])
+def test_a_non_finite_or_absurd_direction_is_a_model_error_naming_the_row(bad, component):
+    wi = np.tile(WI, (4, 1))
+    wi[2, component] = bad
+    for model in (brdf.get("lambert"), brdf.get("ggx")):
+        params = model.defaults()
+        with pytest.raises(ModelError, match=r"wi\[2\] = .* is not a unit vector"):
+            model.eval(wi, WO, params)
+        with pytest.raises(ModelError, match=r"wo\[2\]"):
+            model.eval(WO, wi, params)
+
+
+def test_no_pairs_give_an_empty_result():
+    assert brdf.get("ggx").eval(
+        np.zeros((0, 3)), np.zeros((0, 3)), {"alpha": 0.2, "f0": 0.04}
+    ).shape == (0, 1)
