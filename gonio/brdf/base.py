@@ -140,7 +140,9 @@ def _as_directions(w: Any, name: str) -> np.ndarray:
 
 def _check_finite(w: np.ndarray, name: str) -> np.ndarray:
     flat = np.ascontiguousarray(w).reshape(-1)
-    if math.isfinite(float(flat @ flat)):  # BLAS raises no floating-point errors
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow means "absurd": caught below
+        norm2 = float(flat @ flat)
+    if math.isfinite(norm2):
         return w
     bad = ~np.isfinite(w).all(axis=1) | (np.abs(w) > 2.0).any(axis=1)
     row = int(np.flatnonzero(bad)[0])
