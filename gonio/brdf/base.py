@@ -354,7 +354,10 @@ class Model:
         lengths: dict[str, int] = {}
         for name, raw in params.items():
             spec = specs[name]
-            arr = np.asarray(raw, dtype=np.float64) if not isinstance(raw, str) else None
+            try:
+                arr = None if isinstance(raw, str) else np.asarray(raw, dtype=np.float64)
+            except (TypeError, ValueError):
+                arr = None
             if arr is None or arr.ndim > 1:
                 raise ModelError(f"{self.label}: parameter {name!r} must be a number or a list")
             if arr.ndim == 1:

@@ -138,6 +138,9 @@ def test_bad_names_and_options_are_model_errors_that_list_what_is_accepted(call,
         ({"alpha": math.nan, "f0": 0.04}, "must be finite"),
         ({"alpha": 0.2, "f0": []}, "empty list"),
         ({"alpha": 0.2, "f0": "0.04"}, "must be a number"),
+        ({"alpha": 0.2, "f0": ["a", "b"]}, "must be a number"),
+        ({"alpha": 0.2, "f0": [[0.1, 0.2]]}, "must be a number"),
+        ({"alpha": None, "f0": 0.04}, "must be finite"),
     ],
 )
 def test_bad_parameters_are_model_errors_naming_the_parameter(params, fragment):
