@@ -24,11 +24,11 @@ from gonio.brdf import Model
 from gonio.errors import DataError
 from gonio.geometry import spherical_to_cartesian
 
-__all__ = ["Lobe", "plane_of_incidence", "write_lobes_png"]
+__all__ = ["LobeCurve", "plane_of_incidence", "write_lobes_png"]
 
 
 @dataclass(frozen=True)
-class Lobe:
+class LobeCurve:
     """One material's lobe in the plane of incidence.
 
     Attributes
@@ -51,16 +51,16 @@ class Lobe:
 
 def plane_of_incidence(
     model: Model, params: Any, theta_i: float, title: str = "", n: int = 721
-) -> Lobe:
+) -> LobeCurve:
     """f_r cos theta_o over the plane of incidence, light at ``theta_i`` (rad)."""
     theta_o = np.linspace(-0.5 * math.pi, 0.5 * math.pi, n)[1:-1]
     wi = spherical_to_cartesian(theta_i, math.pi)  # the light on the -x side
     wo = spherical_to_cartesian(np.abs(theta_o), np.where(theta_o < 0, math.pi, 0.0))
     f = model.eval(wi, wo, params).mean(axis=1)
-    return Lobe(title, theta_i, theta_o, f * np.cos(theta_o))
+    return LobeCurve(title, theta_i, theta_o, f * np.cos(theta_o))
 
 
-def write_lobes_png(lobes: Sequence[Lobe], path: str | Path, columns: int = 4) -> Path:
+def write_lobes_png(lobes: Sequence[LobeCurve], path: str | Path, columns: int = 4) -> Path:
     """Draw one polar panel per lobe into a PNG at ``path``; returns the path."""
     import cv2  # imported here: only the plotting commands pay for it
 

@@ -36,6 +36,7 @@ Decisions
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -99,17 +100,7 @@ class ParamSpec:
     doc: str = ""
 
     def renamed(self, name: str) -> ParamSpec:
-        return ParamSpec(
-            name,
-            self.default,
-            self.lower,
-            self.upper,
-            self.scale,
-            self.per_channel,
-            self.optional,
-            self.unit,
-            self.doc,
-        )
+        return dataclasses.replace(self, name=name)
 
 
 @dataclass(frozen=True)
