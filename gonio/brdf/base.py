@@ -19,10 +19,12 @@ Decisions
   normal before any formula runs and masked to 0 at the end, so no formula ever
   sees a degenerate configuration (wi = -wo, a zero half vector) and no
   floating-point exception is raised for them.
-* Cosines of valid pairs are floored at ``COS_FLOOR`` = 1e-100 where a formula
-  divides by them. Only directions within 1e-100 rad of the horizon are affected,
-  and the models that divide by a cosine have lobes that are exactly zero (in
-  float64) there anyway, or grow without bound by design (phong-original).
+* The z component (the cosine) of a valid direction is floored at
+  ``COS_FLOOR`` = 1e-100 on entry. Only directions within 1e-100 rad of the
+  horizon change, by less than 1e-100 rad, and every later square, product and
+  quotient of cosines then stays inside the range of a double: a grazing mirror
+  pair with cos theta = 1e-300 still has its half vector on the normal instead of
+  an underflowed 0/0.
 * Internally every model computes channel-major, shape (C, N), and ``eval``
   returns the transpose: an (N, C) view in Fortran order. Broadcasting a (C,)
   weight over an (N,) lobe is about five times faster that way round than into
@@ -162,8 +164,11 @@ class Pair:
                     f"wi and wo must have the same length, got {len(wi)} and {len(wo)}"
                 )
         n = wi.shape[0]
-        # The common case (every pair valid) is decided without building a mask.
-        self.all_valid = n == 0 or (wi[:, 2].min() > 0.0 and wo[:, 2].min() > 0.0)
+        # The common case (every pair valid, no cosine below the floor) is decided
+        # from two minima, without building a mask or copying.
+        zi = wi[:, 2].min() if n else 1.0
+        zo = wo[:, 2].min() if n else 1.0
+        self.all_valid = bool(zi > 0.0 and zo > 0.0)
         if self.all_valid:
             self.valid = np.ones(n, dtype=bool)
         else:
@@ -171,20 +176,25 @@ class Pair:
             normal = np.array([0.0, 0.0, 1.0])
             wi = np.where(self.valid[:, None], wi, normal)
             wo = np.where(self.valid[:, None], wo, normal)
+        if min(zi, zo) < COS_FLOOR:
+            wi, wo = np.array(wi), np.array(wo)  # writable copies
+            for w in (wi, wo):
+                valid_z = w[:, 2] > 0.0
+                w[valid_z, 2] = np.maximum(w[valid_z, 2], COS_FLOOR)
         self.wi = wi
         self.wo = wo
         self.n = n
 
     # cosines -----------------------------------------------------------------
-    @cached_property
+    @property
     def ci(self) -> np.ndarray:
-        """cos theta_i, floored at COS_FLOOR."""
-        return np.maximum(self.wi[:, 2], COS_FLOOR)
+        """cos theta_i, at least COS_FLOOR."""
+        return self.wi[:, 2]
 
-    @cached_property
+    @property
     def co(self) -> np.ndarray:
-        """cos theta_o, floored at COS_FLOOR."""
-        return np.maximum(self.wo[:, 2], COS_FLOOR)
+        """cos theta_o, at least COS_FLOOR."""
+        return self.wo[:, 2]
 
     @cached_property
     def sin2_i(self) -> np.ndarray:

@@ -216,6 +216,14 @@ EXTREMES = (
 )
 
 
+def grazing_mirror_pairs() -> tuple[np.ndarray, np.ndarray]:
+    """Mirror pairs a hair above the horizon, down to the smallest denormal cosine."""
+    z = np.array([1e-20, 1e-100, 1e-160, 1e-200, 1e-300, 5e-324])
+    wi = np.stack([np.ones_like(z), np.zeros_like(z), z], axis=1)
+    wo = wi * np.array([-1.0, -1.0, 1.0])
+    return wi, wo
+
+
 def extreme_id(case):
     name, options, params = case
     return f"{name}-{options}-{params}"
@@ -229,6 +237,19 @@ def test_no_nan_inf_or_floating_point_exception_on_the_extreme_grid(case):
     assert np.all(np.isfinite(f))
     assert np.all(f >= 0.0)
     assert np.all(f[(wi[:, 2] <= 0) | (wo[:, 2] <= 0)] == 0.0)
+    gi, go = grazing_mirror_pairs()
+    g = brdf.get(name, **options).eval(gi, go, params)
+    assert np.all(np.isfinite(g))
+    assert np.all(g >= 0.0)
+
+
+def test_a_grazing_mirror_pair_below_the_cosine_floor_is_still_on_the_specular_peak():
+    # cos theta = 1e-300: the half vector is the normal, G1/cos -> 2/alpha, F -> 1,
+    # so f -> D(0) (2/alpha)^2 / 4 = 1 / (pi alpha^4).
+    wi, wo = grazing_mirror_pairs()
+    alpha = 0.1
+    f = brdf.get("ggx").eval(wi, wo, {"alpha": alpha, "f0": 0.04})[:, 0]
+    np.testing.assert_allclose(f[1:], 1 / (math.pi * alpha**4), rtol=1e-12)
 
 
 @pytest.mark.parametrize("config", SINGLE, ids=config_id)
