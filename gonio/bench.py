@@ -22,6 +22,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -294,13 +295,10 @@ class BenchRow:
         }
 
 
-def _best(fn: Callable[[], Any], repeat: int) -> float:
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+def _seconds(fn: Callable[[], Any]) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 def bench_brdf(
@@ -327,9 +325,9 @@ def bench_brdf(
         if diff > 1e-9:
             raise AssertionError(f"{case.label}: gonio and the inline formula differ by {diff:.3g}")
         model_t = inline_t = math.inf
-        for _ in range(repeat):
-            model_t = min(model_t, _best(lambda m=model, c=case: m.eval(wi, wo, c.params), 1))
+        for _ in range(repeat):  # interleaved, so both sides see the same machine load
+            model_t = min(model_t, _seconds(partial(model.eval, wi, wo, case.params)))
             with np.errstate(all="ignore"):
-                inline_t = min(inline_t, _best(lambda c=case: c.inline(wi, wo), 1))
+                inline_t = min(inline_t, _seconds(partial(case.inline, wi, wo)))
         rows.append(BenchRow(case.label, n, model_t, inline_t, diff))
     return rows

@@ -89,7 +89,7 @@ def demo(
     A material reflecting more than it receives (albedo > 1) is flagged: the
     empirical Phong variants do, the physically based models never do.
     """
-    rows = []
+    rows: list[dict[str, Any]] = []
     for label, name, options, params in DEMO_MATERIALS:
         model = brdf.get(name, **options)
         albedos = [brdf.albedo(model, params, _view(d)) for d in DEMO_VIEWS_DEG]
@@ -141,7 +141,7 @@ def demo(
 @app.command()
 def models(as_json: JsonFlag = False) -> None:
     """List the registered BRDF models, their options and parameters."""
-    entries = []
+    entries: list[dict[str, Any]] = []
     for name, entry in brdf.MODELS.items():
         model = brdf.get(name)
         entries.append(

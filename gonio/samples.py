@@ -499,7 +499,7 @@ class BRDFSamples:
             value=value,
             sigma=sigma,
             pose=pose,
-            channels=channels,
+            channels=channels,  # type: ignore[arg-type]  # validated in __post_init__
         )
 
     def angles(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -543,7 +543,7 @@ def concat(*samples: BRDFSamples | Iterable[BRDFSamples]) -> BRDFSamples:
         No input, differing channels, or a mix of known and unknown sigma.
     """
     if len(samples) == 1 and not isinstance(samples[0], BRDFSamples):
-        parts = list(samples[0])
+        parts: list[Any] = list(samples[0])
     else:
         parts = list(samples)
     if not parts:

@@ -40,7 +40,8 @@ class Ward(Model):
     param_spec = (RHO_S, ALPHA_X, ALPHA_Y)
 
     def is_isotropic(self, params: Params) -> bool:
-        return "alpha_y" not in params or float(params["alpha_y"]) == float(params["alpha_x"])
+        p, _ = self.resolve(params)
+        return p.get("alpha_y", p["alpha_x"]) == p["alpha_x"]
 
     def lobe(self, p: Mapping[str, Any]) -> Lobe:
         ay = p.get("alpha_y", p["alpha_x"])
