@@ -33,7 +33,8 @@ Decisions
   finite at grazing (they tend to 2/alpha and 2 sqrt(pi)/alpha) and at the normal.
   The Beckmann argument a is capped at 30, beyond which erf(a) = 1 and
   exp(-a^2) = 0 in double precision.
-* Beckmann's D floors cos^2 theta_h at 1e-100, where exp(-tan^2/alpha^2) is 0.
+* Beckmann's D divides by cos^4 theta_h; ``Pair.cos2_h`` is floored at 1e-100,
+  where exp(-tan^2/alpha^2) is already 0, so the quotient never overflows.
 """
 
 from __future__ import annotations
@@ -87,7 +88,7 @@ def ggx_d(pair: Pair, a2: float) -> np.ndarray:
 
 def beckmann_d(pair: Pair, a2: float) -> np.ndarray:
     """Beckmann normal distribution D(h), 1/sr."""
-    c2 = np.maximum(pair.cos2_h, 1e-100)
+    c2 = pair.cos2_h  # >= 1e-100, so c2^2 is still a normal double
     return np.exp(-pair.sin2_h / (a2 * c2)) / (math.pi * a2 * c2 * c2)
 
 

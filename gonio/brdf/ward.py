@@ -10,8 +10,10 @@ model's is not). Leaving ``alpha_y`` out of ``params`` makes the model isotropic
 
 Decisions
 ---------
-* h_z^2 is floored at 1e-100: below it the exponential is exactly 0 in double
-  precision while h.h / h_z^4 would overflow.
+* h_z^2 is floored at 1e-100 so that h_z^4 stays a normal double. It changes f
+  only where both directions lie within 1e-50 rad of the horizon; there the
+  lobe is either exactly 0 (off the mirror direction) or, on it, the model's own
+  1/(4 cos^2 theta) growth, capped instead of overflowing.
 """
 
 from __future__ import annotations
