@@ -87,11 +87,11 @@ def demo(
     """Directional albedo of a set of materials, one per model, seen from five angles.
 
     A material reflecting more than it receives (albedo > 1) is flagged: the
-    empirical Phong variants do, the physically based models never do.
+    reciprocal Phong here does; no energy-conserving model ever does.
     """
+    models = [brdf.get(name, **options) for _, name, options, _ in DEMO_MATERIALS]
     rows: list[dict[str, Any]] = []
-    for label, name, options, params in DEMO_MATERIALS:
-        model = brdf.get(name, **options)
+    for (label, _, _, params), model in zip(DEMO_MATERIALS, models, strict=True):
         albedos = [brdf.albedo(model, params, _view(d)) for d in DEMO_VIEWS_DEG]
         rows.append(
             {
@@ -108,8 +108,8 @@ def demo(
         from gonio import plots
 
         lobes = [
-            plots.plane_of_incidence(brdf.get(name, **options), params, math.radians(45), label)
-            for label, name, options, params in DEMO_MATERIALS
+            plots.plane_of_incidence(model, params, math.radians(45), label)
+            for (label, _, _, params), model in zip(DEMO_MATERIALS, models, strict=True)
         ]
         plots.write_lobes_png(lobes, plot)
     if as_json:
