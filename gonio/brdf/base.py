@@ -208,25 +208,23 @@ class Pair:
         return x * x + y * y
 
     @cached_property
-    def dot_io(self) -> np.ndarray:
-        """w_i . w_o."""
-        a, b = self.wi, self.wo
-        return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
-
-    @cached_property
     def tangential_dot(self) -> np.ndarray:
         """Dot product of the tangential (x, y) parts of w_i and w_o."""
         a, b = self.wi, self.wo
         return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
 
-    @cached_property
+    @property
+    def dot_io(self) -> np.ndarray:
+        """w_i . w_o."""
+        return self.tangential_dot + self.ci * self.co
+
+    @property
     def cos_alpha(self) -> np.ndarray:
         """cos of the angle between w_o and the mirror direction of w_i, in [0, 1].
 
-        w_o . (2 (w_i.n) n - w_i) = 2 cos_i cos_o - w_i.w_o, clamped.
+        The mirror of w_i is (-x_i, -y_i, z_i), so w_o . mirror = cos_i cos_o - t_i . t_o.
         """
-        c = 2.0 * self.wi[:, 2] * self.wo[:, 2] - self.dot_io
-        return np.clip(c, 0.0, 1.0)
+        return np.clip(self.ci * self.co - self.tangential_dot, 0.0, 1.0)
 
     # half vector -------------------------------------------------------------
     @cached_property

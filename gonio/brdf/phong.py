@@ -1,8 +1,9 @@
 """The Phong family: the notes' worked example from empirical to plausible.
 
 alpha is the angle between w_o and the mirror direction of w_i, computed as
-cos alpha = 2 cos_i cos_o - w_i.w_o and clamped to [0, 1] (the lobe is 0 beyond
-90 degrees from the mirror direction).
+cos alpha = cos_i cos_o - t_i.t_o (t the tangential parts, since the mirror of
+w_i is (-x_i, -y_i, z_i)) and clamped to [0, 1] (the lobe is 0 beyond 90 degrees
+from the mirror direction).
 
 =================== ======================================================= ==============
 name                f_r                                                     reciprocal
