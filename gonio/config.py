@@ -235,7 +235,9 @@ def _describe(schema: type[BaseModel], error: Mapping[str, Any]) -> str:
     accepted = where.field.description if where.field is not None else None
 
     if kind == "extra_forbidden":
-        keys = ", ".join(where.owner.model_fields) if where.owner is not None else "none"
+        # "kind" first: it names the table; inherited options follow the kind's own keys.
+        names = sorted(where.owner.model_fields, key=lambda n: n != "kind") if where.owner else []
+        keys = ", ".join(names) or "none"
         problem = f"unknown key {str(loc[-1])!r}; accepted: {keys}"
         got = ...
     elif kind == "missing":
@@ -355,16 +357,60 @@ class JointFile(ConfigModel):
         return limits
 
 
-class SimServosConfig(ConfigModel):
-    """``[servos] kind = "sim"``: the servo emulator."""
+class _BusOptions(ConfigModel):
+    """What the driver needs on every bus, simulated or real."""
+
+    retries: int = Field(
+        3, ge=0, le=20, description="an integer 0..20, retries of a timed-out or corrupt reply"
+    )
+    sync_read: Literal["sync", "fast"] = Field(
+        "sync", description="'sync' (SYNC_READ) or 'fast' (FAST_SYNC_READ, firmware 45+)"
+    )
+    on_hardware_error: Literal["stop", "reboot"] = Field(
+        "stop",
+        description="'stop' (torque off, raise) or 'reboot' (REBOOT, restore the "
+        "configuration, re-enable torque, once per move)",
+    )
+    settle_tolerance_deg: float = Field(
+        0.2, gt=0.0, le=10.0, description="a number in (0, 10], degrees at the joint"
+    )
+    timeout_s: float = Field(
+        0.05,
+        gt=0.0,
+        le=2.0,
+        description="a number in (0, 2], seconds a reply may take beyond its transmission time",
+    )
+    return_delay_us: int = Field(
+        0, ge=0, le=508, multiple_of=2, description="an even integer 0..508, microseconds"
+    )
+
+
+class SimServosConfig(_BusOptions):
+    """``[servos] kind = "sim"``: the real driver against the servo emulator on a pty."""
 
     kind: Literal["sim"] = Field(description="'sim' or 'dynamixel'")
     time_scale: float = Field(
         1.0, gt=0.0, description="a number > 0, simulated seconds per wall-clock second"
     )
+    model: Literal["XM430-W350", "XL430-W250"] = Field(
+        "XM430-W350", description="'XM430-W350' or 'XL430-W250'"
+    )
+    baudrate: Literal[BAUDRATES] = Field(  # type: ignore[valid-type]
+        1000000, description="one of " + ", ".join(str(b) for b in BAUDRATES) + " (bit/s)"
+    )
+    backlash_pulses: float = Field(
+        0.0, ge=0.0, le=64.0, description="a number 0..64, transmission backlash in pulses"
+    )
+    settle_noise_pulses: float = Field(
+        0.0, ge=0.0, le=64.0, description="a number 0..64, position noise while settling"
+    )
+    settle_s: float = Field(
+        0.0, ge=0.0, le=5.0, description="a number 0..5, seconds the position loop takes to settle"
+    )
+    seed: int = Field(0, ge=0, description="an integer >= 0, seeds the emulator's noise")
 
 
-class DynamixelServosConfig(ConfigModel):
+class DynamixelServosConfig(_BusOptions):
     """``[servos] kind = "dynamixel"``: a Dynamixel Protocol 2.0 bus."""
 
     kind: Literal["dynamixel"] = Field(description="'sim' or 'dynamixel'")
@@ -375,7 +421,9 @@ class DynamixelServosConfig(ConfigModel):
     baudrate: Literal[BAUDRATES] = Field(  # type: ignore[valid-type]
         57600, description="one of " + ", ".join(str(b) for b in BAUDRATES) + " (bit/s)"
     )
-    timeout_s: float = Field(0.05, gt=0.0, description="a number > 0, in seconds")
+    model: Literal["XM430-W350", "XL430-W250"] = Field(
+        "XM430-W350", description="'XM430-W350' or 'XL430-W250', the model every servo must be"
+    )
 
 
 _SERIAL_TEXT = "a non-empty string, the camera body's serial number (keys the shutter ledger)"

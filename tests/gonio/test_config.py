@@ -160,7 +160,7 @@ def test_hardware_device_tables_load_with_their_defaults(tmp_path: Path) -> None
     )
     rig = load_rig(rig_file(tmp_path, text))
     assert rig.servos == DynamixelServosConfig(
-        kind="dynamixel", port="/dev/ttyUSB0", baudrate=57600, timeout_s=0.05
+        kind="dynamixel", port="/dev/ttyUSB0", baudrate=57600, timeout_s=0.05, retries=3
     )
     assert isinstance(rig.camera, Gphoto2CameraConfig)
     assert rig.camera.model == "D1"
@@ -236,7 +236,8 @@ def test_unknown_device_key_lists_the_keys_of_that_kind(tmp_path: Path) -> None:
     text = edited('[servos]\nkind = "sim"', '[servos]\nkind = "dynamixel"\nport = "/x"\nbaud = 1')
     message = config_error_of(rig_file(tmp_path, text))
     assert message.endswith(
-        "servos.baud: unknown key 'baud'; accepted: kind, port, baudrate, timeout_s"
+        "servos.baud: unknown key 'baud'; accepted: kind, retries, sync_read, on_hardware_error, "
+        "settle_tolerance_deg, timeout_s, return_delay_us, port, baudrate, model"
     )
 
 
