@@ -385,7 +385,7 @@ def joint_to_pulses(
 def pulses_to_joint(
     pulses: ArrayLike, *, gear_ratio: float, direction: int, zero_offset: float
 ) -> NDArray[np.float64]:
-    """Joint angle in radians for a servo position in pulses (inverse of :func:`joint_to_pulses`)."""
+    """Joint angle in radians for a servo position in pulses; inverts :func:`joint_to_pulses`."""
     servo_angle = (np.asarray(pulses, dtype=np.float64) - CENTRE_PULSE) * _RAD_PER_PULSE
     return (servo_angle - zero_offset) / (direction * gear_ratio)
 
