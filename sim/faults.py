@@ -15,7 +15,8 @@ Kinds the servo emulator understands
 ``garbage``
     Random bytes go on the line before the status packet.
 ``delay``
-    The status packet is sent ``delay_s`` late (wall-clock seconds).
+    The status packet is sent ``delay_s`` late (wall-clock seconds); the
+    replies queued behind it on the chain wait too.
 ``lost_instruction``
     The servo reads the instruction as corrupt: it answers a unicast
     instruction with a CRC-error status and ignores a broadcast one (a lost
@@ -27,6 +28,9 @@ Kinds the servo emulator understands
     REBOOT clears it.
 ``silent``
     From then on the servo answers nothing at all (a dead servo or a broken cable).
+``replace``
+    The status packet is replaced by ``payload`` (any bytes: for testing how a
+    client copes with what a faulty device might send).
 
 Counting: each fault sees the events of its kind for its servo (``servo=None``
 means any servo), lets the first ``after`` pass, then fires with
@@ -50,6 +54,7 @@ FAULT_KINDS = (
     "lost_instruction",
     "hardware",
     "silent",
+    "replace",
 )
 
 
@@ -74,6 +79,8 @@ class Fault:
         0x04 overheating, 0x01 input voltage).
     delay_s:
         For ``delay``: how late the reply is, in wall-clock seconds.
+    payload:
+        For ``replace``: the bytes sent instead of the reply.
     """
 
     kind: str
@@ -83,6 +90,7 @@ class Fault:
     count: int | None = 1
     bit: int = 0x20
     delay_s: float = 0.2
+    payload: bytes = b""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.probability <= 1.0:

@@ -600,6 +600,9 @@ class ServoBusEmulator:
         sid = servo.servo_id
         if self.faults.fire("drop", sid):
             return
+        swap = self.faults.fire("replace", sid)
+        if swap:
+            data = swap.payload
         delay = servo.get("return_delay_time") * 2e-6
         late = self.faults.fire("delay", sid)
         if late:
