@@ -396,6 +396,37 @@ class DynamixelBus:
         """The profile registers written to a joint's servo."""
         return self._joint(name).profile
 
+    def read_register(self, joint: str, register: str) -> int:
+        """One register of a joint's servo (one READ), by its control-table name."""
+        self._check_open()
+        if register not in self.table:
+            raise ConfigError(f"no register named {register!r} in the {self.table.model} table")
+        return self._read(self._joint(joint), register)
+
+    def read_block(self, joint: str, address: int, length: int) -> bytes:
+        """``length`` bytes of a joint's servo from ``address`` (one READ)."""
+        self._check_open()
+        target = self._joint(joint)
+
+        def call() -> tuple[tuple[list[int], int], int]:
+            data, result, error = self._ph.readTxRx(
+                self._port, target.spec.servo_id, address, length
+            )
+            return (data, error), result
+
+        (data, error), _ = self._transact(target, f"READ of {length} bytes at {address}", call)
+        self._status(target, f"READ at {address}", error)
+        return bytes(data)
+
+    def write_register(self, joint: str, register: str, value: int) -> None:
+        """Write one register of a joint's servo (one confirmed WRITE); goals go by :meth:`move`."""
+        self._check_open()
+        if register == "goal_position":
+            raise ConfigError("goal_position is written by move(), which checks the joint limits")
+        if register not in self.table:
+            raise ConfigError(f"no register named {register!r} in the {self.table.model} table")
+        self._write(self._joint(joint), register, value)
+
     # ------------------------------------------------------------------ setup
     def _plan_joint(self, spec: JointSpec) -> _Joint:
         ends = joint_to_pulses(

@@ -217,6 +217,65 @@ def bench_brdf(
     )
 
 
+@bench_app.command("bus")
+def bench_bus(
+    rig: Annotated[Path, typer.Option(help="Rig file whose servo bus to measure.")] = Path(
+        "configs/rigs/sim.toml"
+    ),
+    repeat: Annotated[int, typer.Option(min=5, help="Timings per operation.")] = 200,
+    as_json: JsonFlag = False,
+) -> None:
+    """Round trips, transactions and bytes of the servo bus, against unicast baselines."""
+    from gonio.bench_bus import bench_bus as run_bench
+    from gonio.config import load_rig
+
+    rig_config = load_rig(rig)
+    with err.status("benchmarking the servo bus") as status:
+        result = run_bench(rig_config, repeat, progress=lambda m: status.update(f"timing {m}"))
+    if as_json:
+        _emit(result.as_dict())
+        return
+    table = Table(
+        title=f"Servo bus: {result.servos} servos at {result.baudrate:,} bit/s on {result.port}, "
+        f"{repeat} timings each"
+    )
+    for name, justify in (
+        ("operation", "left"),
+        ("median ms", "right"),
+        ("p95 ms", "right"),
+        ("baseline", "left"),
+        ("baseline ms", "right"),
+        ("ratio", "right"),
+        ("txn", "right"),
+        ("bytes", "right"),
+        ("min bytes", "right"),
+        ("wire ms at baud", "right"),
+    ):
+        table.add_column(name, justify=justify)  # type: ignore[arg-type]
+    for r in result.rows:
+        table.add_row(
+            r.operation,
+            f"{r.median_ms:.3f}",
+            f"{r.p95_ms:.3f}",
+            r.baseline,
+            f"{r.baseline_ms:.3f}",
+            f"{r.ratio:.2f}",
+            f"{r.transactions:g}",
+            f"{r.bytes:g}",
+            str(r.min_bytes),
+            f"{r.wire_ms:.3f}",
+        )
+    out.print(table)
+    out.print(
+        f"one pose move (every joint 10 deg): {result.move_transactions} transactions, "
+        f"{result.move_bytes:,} bytes, {result.move_s:.2f} s until settled"
+    )
+    out.print(
+        "ratio = median / baseline median; wire ms = the bytes at the baud rate (10 bits each) "
+        "plus return delays: what a real bus would take"
+    )
+
+
 def _version(value: bool) -> None:
     if value:
         out.print(f"gonio {__version__}")
