@@ -7,7 +7,7 @@ from collections.abc import Iterator
 
 import dynamixel_sdk as sdk
 import pytest
-from support.sdk_port import open_port
+from support.sdk_port import open_port, wait_until
 
 from gonio.servo_table import MODELS
 from sim.faults import Fault
@@ -244,13 +244,11 @@ def test_a_move_follows_the_manuals_profile_and_ends_on_the_goal(
     assert write(port, 2, "goal_position", 2048 + distance) == 0
     start = emulator.servo(2)
     assert start.moving
-    t0 = start.time - (start.present_position - 2048) * 0.0  # the move began at the write
-    samples = []
-    while True:
-        state = emulator.servo(2)
-        samples.append(state)
-        if not state.moving:
-            break
+    samples = [start]
+    while samples[-1].moving:
+        samples.append(emulator.servo(2))
+        assert samples[-1].time - start.time < 60.0, "the move never ended"
+    # when did the move start? invert the manual's profile at the first sample
     t0 = samples[0].time - _time_into_move(
         samples[0].shaft_position - 2048, distance, v_counts, a_counts
     )
@@ -286,8 +284,7 @@ def test_reverse_drive_mode_and_homing_offset_map_the_shaft(
     assert write(port, 4, "operating_mode", 4) == 0
     assert write(port, 4, "torque_enable", 1) == 0
     assert write(port, 4, "goal_position", -1048 + 48) == 0  # 48 pulses further: shaft goes back
-    while emulator.servo(4).moving:
-        pass
+    wait_until(lambda: not emulator.servo(4).moving, "servo 4 not moving")
     assert emulator.servo(4).shaft_position == pytest.approx(2048 - 48)
     assert read(port, 4, "present_position") == -1000
 
@@ -305,8 +302,7 @@ def test_hardware_error_latches_drops_torque_until_reboot(
     emulator.inject(Fault("hardware", servo=2, bit=0x20))
     assert write(port, 2, "torque_enable", 1) == 0
     assert write(port, 2, "goal_position", 3000) == 0
-    while emulator.servo(2).moving:
-        pass
+    wait_until(lambda: not emulator.servo(2).moving, "servo 2 not moving")
     state = emulator.servo(2)
     assert state.hardware_error == 0x20
     assert not state.torque
@@ -316,8 +312,7 @@ def test_hardware_error_latches_drops_torque_until_reboot(
     assert write(port, 2, "torque_enable", 1) == 0x80 | 1  # refused while latched
     assert PH.reboot(port, 2) == (sdk.COMM_SUCCESS, 0x80)
     assert PH.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT  # still booting
-    while emulator.servo(2).rebooting:
-        pass
+    wait_until(lambda: not emulator.servo(2).rebooting, "servo 2 not rebooting")
     assert read(port, 2, "hardware_error_status") == 0
     assert write(port, 2, "torque_enable", 1) == 0
 
@@ -328,8 +323,7 @@ def test_an_error_outside_shutdown_leaves_torque_on(
     emulator.inject(Fault("hardware", servo=1, bit=0x01))  # input voltage: not in Shutdown = 52
     assert write(port, 1, "torque_enable", 1) == 0
     assert write(port, 1, "goal_position", 2100) == 0
-    while emulator.servo(1).moving:
-        pass
+    wait_until(lambda: not emulator.servo(1).moving, "servo 1 not moving")
     state = emulator.servo(1)
     assert state.hardware_error == 0x01
     assert state.torque
@@ -341,8 +335,7 @@ def test_factory_reset_restores_defaults_but_can_keep_the_id(
 ) -> None:
     assert write(port, 3, "return_delay_time", 0) == 0
     assert PH.factoryReset(port, 3, 0x01)[0] == sdk.COMM_SUCCESS
-    while emulator.servo(3).rebooting:
-        pass
+    wait_until(lambda: not emulator.servo(3).rebooting, "servo 3 not rebooting")
     assert read(port, 3, "return_delay_time") == 250
 
 
@@ -354,8 +347,8 @@ def test_a_lost_or_late_reply_is_a_timeout_and_the_next_one_arrives(
     sent = emulator.bytes_out
     assert PH.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT
     if kind == "delay":
-        while emulator.bytes_out == sent:  # the late reply goes out after the timeout
-            pass
+        # the late reply goes out after the timeout
+        wait_until(lambda: emulator.bytes_out != sent, "the late reply")
     assert PH.ping(port, 1)[:2] == (1020, sdk.COMM_SUCCESS)
 
 

@@ -8,6 +8,9 @@ allowance changes; every byte still goes through the SDK.
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+
 import dynamixel_sdk as sdk
 
 ALLOWANCE_MS = 250.0
@@ -24,3 +27,12 @@ def open_port(path: str, baudrate: int = 57600) -> PatientPort:
     assert port.openPort()
     assert port.setBaudRate(baudrate)
     return port
+
+
+def wait_until(condition: Callable[[], bool], what: str, limit_s: float = 30.0) -> None:
+    """Poll ``condition`` until true; fail (never hang) after ``limit_s`` wall-clock seconds."""
+    deadline = time.monotonic() + limit_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"gave up waiting: {what}")
+        time.sleep(0.001)
