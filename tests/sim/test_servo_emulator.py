@@ -7,9 +7,11 @@ from collections.abc import Iterator
 
 import dynamixel_sdk as sdk
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from support.sdk_port import open_port, wait_until
 
-from gonio.servo_table import MODELS
+from gonio.servo_table import MODELS, MoveProfile, move_time
 from sim.faults import Fault
 from sim.servo_emulator import ServoBusEmulator
 
@@ -404,3 +406,52 @@ def test_faults_with_a_probability_are_reproducible_from_the_seed() -> None:
     assert first == run(7)
     assert sdk.COMM_RX_TIMEOUT in first
     assert sdk.COMM_SUCCESS in first
+
+
+def test_settling_keeps_moving_set_then_lands_exactly_on_the_goal() -> None:
+    with ServoBusEmulator(ids=(1,), time_scale=10.0, settle_s=0.5, settle_noise_pulses=3.0) as emu:
+        port = open_port(emu.port)
+        try:
+            assert write(port, 1, "profile_velocity", 10) == 0  # 10/64 pulse/ms, no ramp
+            assert write(port, 1, "torque_enable", 1) == 0
+            assert write(port, 1, "goal_position", 2148) == 0
+            samples = [emu.servo(1)]
+            while samples[-1].moving:
+                samples.append(emu.servo(1))
+                assert samples[-1].time - samples[0].time < 60.0
+        finally:
+            port.closePort()
+    profile_s = float(move_time(100, MoveProfile(10, 0)))
+    assert profile_s == pytest.approx(0.64)
+    start = samples[0].time - (samples[0].shaft_position - 2048) / (10 / 64) / 1000.0
+    settling = [s for s in samples if s.moving and s.time - start > profile_s + 0.01]
+    assert settling, "Moving stays set while the position loop settles"
+    assert any(s.shaft_position != 2148 for s in settling)  # the noise is there
+    assert max(abs(s.shaft_position - 2148) for s in settling) < 3.0 * 6
+    assert samples[-1].present_position == 2148
+    assert samples[-1].time - start >= profile_s + 0.5 - 1e-6
+
+
+@pytest.mark.parametrize("step", [+200, -200])
+def test_backlash_makes_the_output_trail_the_encoder(step: int) -> None:
+    with ServoBusEmulator(ids=(1,), time_scale=20.0, backlash_pulses=6.0) as emu:
+        port = open_port(emu.port)
+        try:
+            assert write(port, 1, "torque_enable", 1) == 0
+            assert write(port, 1, "goal_position", 2048 + step) == 0
+            wait_until(lambda: not emu.servo(1).moving, "the move")
+        finally:
+            port.closePort()
+        state = emu.servo(1)
+    assert state.present_position == 2048 + step  # the encoder reads the goal
+    assert state.output_position == 2048 + step - math.copysign(3.0, step)
+
+
+@settings(max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.binary(min_size=1, max_size=300))
+def test_random_bytes_on_the_line_never_stop_the_emulator_answering(
+    port: sdk.PortHandler, emulator: ServoBusEmulator, noise: bytes
+) -> None:
+    port.writePort(noise)
+    assert PH.ping(port, 2)[:2] == (1020, sdk.COMM_SUCCESS)
+    assert emulator.servo(2).present_position == 2048  # and nothing moved
