@@ -1,0 +1,71 @@
+"""The Calibration value and its TOML file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gonio.calibration import (
+    Calibration,
+    Intrinsics,
+    LightReference,
+    SamplePose,
+    SensorModel,
+    load_calibration,
+    save_calibration,
+)
+from gonio.errors import ConfigError
+
+
+def example(tmp_path: Path) -> Calibration:
+    return Calibration(
+        intrinsics=Intrinsics(
+            640, 480, 1200.5, 1201.25, 319.5, 240.25, (-0.1, 0.01, 1e-4, -2e-4, 0.0)
+        ),
+        light=LightReference((0.8, 1.0, 0.7), 0.5),
+        sensor=SensorModel(100, 12500.0, 3e-4),
+        camera_to_xyz=((0.4, 0.35, 0.18), (0.21, 0.72, 0.07), (0.02, 0.12, 0.95)),
+        sample_pose=SamplePose((0.1, -0.2, 0.3), (0.0, 0.01, 0.6), {"camera_pitch": 30.0}),
+        dark=tmp_path / "dark.npy",
+        flat=tmp_path / "sub" / "flat.npy",
+        date="2026-12-12",
+        source="true (simulator)",
+        captures=("white-000.dng", "white-001.dng"),
+    )
+
+
+def test_a_calibration_survives_its_file_exactly(tmp_path: Path) -> None:
+    original = example(tmp_path)
+    path = save_calibration(original, tmp_path / "calib.toml")
+    assert load_calibration(path) == original
+
+
+def test_irradiance_falls_with_distance_squared_and_cosine() -> None:
+    light = LightReference((2.0, 1.0), 0.5)
+    e = light.irradiance(np.array([0.5, 1.0, 1.0]), np.array([1.0, 1.0, 0.5]))
+    assert e.tolist() == [[2.0, 1.0], [0.5, 0.25], [0.25, 0.125]]
+    assert light.irradiance(np.array([1.0]), np.array([-0.2])).tolist() == [[0.0, 0.0]]
+
+
+def test_noise_variance_is_shot_plus_read_and_scales_with_iso() -> None:
+    sensor = SensorModel(100, 10000.0, 1e-3)
+    assert sensor.variance(np.array([0.5]), 100).item() == pytest.approx(0.5 / 10000 + 1e-6)
+    assert sensor.variance(np.array([0.5]), 400).item() == pytest.approx(0.5 / 2500 + 1e-6)
+    assert sensor.variance(np.array([-0.1]), 100).item() == pytest.approx(1e-6)  # no negative shot
+
+
+def test_a_bad_calibration_file_is_one_line_naming_the_key(tmp_path: Path) -> None:
+    path = save_calibration(example(tmp_path), tmp_path / "calib.toml")
+    text = path.read_text().replace("d_ref_m = 0.5", "d_ref_m = -1.0")
+    path.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_calibration(path)
+    assert str(err.value).startswith(f"{path}: light.d_ref_m:")
+    assert "\n" not in str(err.value)
+    path.write_text(
+        text.replace("d_ref_m = -1.0", "d_ref_m = 0.5").replace("e_ref = [0.8", "e_ref = [0.0")
+    )
+    with pytest.raises(ConfigError, match=r"light\.e_ref: expected numbers > 0"):
+        load_calibration(path)
