@@ -22,8 +22,9 @@ What it holds, and the units
   a BRDF value ``L / E_i`` with ``E_i = E_ref (d_ref / d)^2 cos theta_i``.
 * ``sensor``: the reference ISO for exposure normalisation
   (``signal / (t * iso / iso_reference)``), the conversion gain at that ISO in
-  electrons per normalised unit (full scale = 1) and the read noise in
-  normalised units: the noise model that weights HDR merges.
+  electrons per normalised unit (full scale = 1; at ISO ``iso`` it is
+  ``gain_e * iso_reference / iso``) and the read noise in electrons: the noise
+  model that weights HDR merges.
 * ``dark`` and ``flat``: optional paths (relative to the calibration file) to
   a dark frame (normalised units per second) and a flat field (unit mean),
   ``.npy`` arrays at superpixel resolution.
@@ -111,22 +112,27 @@ class SensorModel:
         The ISO at which normalised signal = linear signal / exposure time.
     gain_e:
         Electrons per normalised unit (full scale 1) at the reference ISO.
-    read_noise:
-        Read noise, normalised units, at the reference ISO.
+    read_noise_e:
+        Read noise in electrons (taken as the same at every ISO).
     """
 
     iso_reference: int = 100
     gain_e: float = 10000.0
-    read_noise: float = 5e-4
+    read_noise_e: float = 3.0
+
+    def gain_at(self, iso: float) -> float:
+        """Electrons per normalised unit at ``iso``."""
+        return self.gain_e * self.iso_reference / iso
 
     def variance(self, signal: np.ndarray, iso: float) -> np.ndarray:
         """Variance of a normalised linear signal (not yet divided by exposure) at ``iso``.
 
-        Shot noise: ``signal / g`` with ``g = gain_e * iso_reference / iso``;
-        read noise in normalised units is taken as ISO-invariant at the ADC.
+        ``signal / g + (read_noise_e / g)^2`` with ``g`` = :meth:`gain_at` ``(iso)``:
+        shot noise (negative signals count as zero) plus read noise.
         """
-        g = self.gain_e * self.iso_reference / iso
-        return np.maximum(np.asarray(signal, dtype=np.float64), 0.0) / g + self.read_noise**2
+        g = self.gain_at(iso)
+        shot = np.maximum(np.asarray(signal, dtype=np.float64), 0.0) / g
+        return shot + (self.read_noise_e / g) ** 2
 
 
 @dataclass(frozen=True)
@@ -182,7 +188,7 @@ class _LightFile(ConfigModel):
 class _SensorFile(ConfigModel):
     iso_reference: int = Field(100, gt=0, description="an integer > 0")
     gain_e: float = Field(10000.0, gt=0.0, description="a number > 0, electrons per full scale")
-    read_noise: float = Field(5e-4, ge=0.0, description="a number >= 0, normalised units")
+    read_noise_e: float = Field(3.0, ge=0.0, description="a number >= 0, electrons")
 
 
 class _CalibrationFile(ConfigModel):
@@ -230,7 +236,7 @@ def load_calibration(path: str | os.PathLike[str]) -> Calibration:
             tuple(f.intrinsics.distortion),  # type: ignore[arg-type]
         ),
         light=LightReference(tuple(f.light.e_ref), f.light.d_ref_m),
-        sensor=SensorModel(f.sensor.iso_reference, f.sensor.gain_e, f.sensor.read_noise),
+        sensor=SensorModel(f.sensor.iso_reference, f.sensor.gain_e, f.sensor.read_noise_e),
         camera_to_xyz=tuple(tuple(r) for r in f.camera_to_xyz),  # type: ignore[misc]
         sample_pose=None
         if f.sample_pose is None
@@ -303,7 +309,11 @@ def save_calibration(calibration: Calibration, path: str | os.PathLike[str]) -> 
     s = c.sensor
     lines += _table(
         "sensor",
-        {"iso_reference": s.iso_reference, "gain_e": float(s.gain_e), "read_noise": s.read_noise},
+        {
+            "iso_reference": s.iso_reference,
+            "gain_e": float(s.gain_e),
+            "read_noise_e": float(s.read_noise_e),
+        },
     )
     if c.sample_pose is not None:
         p = c.sample_pose

@@ -25,7 +25,7 @@ def example(tmp_path: Path) -> Calibration:
             640, 480, 1200.5, 1201.25, 319.5, 240.25, (-0.1, 0.01, 1e-4, -2e-4, 0.0)
         ),
         light=LightReference((0.8, 1.0, 0.7), 0.5),
-        sensor=SensorModel(100, 12500.0, 3e-4),
+        sensor=SensorModel(100, 12500.0, 2.5),
         camera_to_xyz=((0.4, 0.35, 0.18), (0.21, 0.72, 0.07), (0.02, 0.12, 0.95)),
         sample_pose=SamplePose((0.1, -0.2, 0.3), (0.0, 0.01, 0.6), {"camera_pitch": 30.0}),
         dark=tmp_path / "dark.npy",
@@ -50,10 +50,13 @@ def test_irradiance_falls_with_distance_squared_and_cosine() -> None:
 
 
 def test_noise_variance_is_shot_plus_read_and_scales_with_iso() -> None:
-    sensor = SensorModel(100, 10000.0, 1e-3)
-    assert sensor.variance(np.array([0.5]), 100).item() == pytest.approx(0.5 / 10000 + 1e-6)
-    assert sensor.variance(np.array([0.5]), 400).item() == pytest.approx(0.5 / 2500 + 1e-6)
-    assert sensor.variance(np.array([-0.1]), 100).item() == pytest.approx(1e-6)  # no negative shot
+    sensor = SensorModel(100, 10000.0, 4.0)
+    # ISO 100: 10000 e- per full scale; ISO 400: 2500
+    assert sensor.variance(np.array([0.5]), 100).item() == pytest.approx(0.5 / 1e4 + (4 / 1e4) ** 2)
+    assert sensor.variance(np.array([0.5]), 400).item() == pytest.approx(
+        0.5 / 2500 + (4 / 2500) ** 2
+    )
+    assert sensor.variance(np.array([-0.1]), 100).item() == pytest.approx((4 / 1e4) ** 2)
 
 
 def test_a_bad_calibration_file_is_one_line_naming_the_key(tmp_path: Path) -> None:
