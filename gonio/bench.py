@@ -331,3 +331,156 @@ def bench_brdf(
                 inline_t = min(inline_t, _seconds(partial(case.inline, wi, wo)))
         rows.append(BenchRow(case.label, n, model_t, inline_t, diff))
     return rows
+
+
+# --------------------------------------------------------------------------- the planner
+#
+# ``gonio bench plan`` times planning (reductions, inverse kinematics, ordering,
+# via-points) on isotropic grids of about 1e3, 1e4 and 1e5 poses, and judges the
+# order of the shipped full plan against its raster order and the Held-Karp
+# bound, all in the same run.  Planning times exclude the bound, which is timed
+# on its own: it is O(n^2) per iteration and only needed to judge an order.
+
+#: The synthetic grids' phi_o step, degrees (0..354, folded to 0..180 by mirror symmetry).
+_BENCH_PHI_STEP = 6.0
+
+
+@dataclass(frozen=True)
+class PlanBenchRow:
+    """Planning one synthetic isotropic grid."""
+
+    target: int
+    poses: int
+    raw: int
+    planning_s: float
+    ordered_s: float
+    raster_s: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "target_poses": self.target,
+            "poses": self.poses,
+            "raw_pairs": self.raw,
+            "planning_s": self.planning_s,
+            "ordered_time_s": self.ordered_s,
+            "raster_time_s": self.raster_s,
+            "ordered_over_raster": self.ordered_s / self.raster_s if self.raster_s else None,
+        }
+
+
+@dataclass(frozen=True)
+class PlanBenchFull:
+    """The shipped full plan's order against raster order and the lower bound."""
+
+    plan: str
+    poses: int
+    planning_s: float
+    bound_s: float
+    ordered_s: float
+    raster_s: float
+    lower_bound_s: float
+    bound_method: str
+    via_points: int
+
+    @property
+    def over_raster(self) -> float:
+        return self.ordered_s / self.raster_s if self.raster_s else math.nan
+
+    @property
+    def over_bound(self) -> float:
+        return self.ordered_s / self.lower_bound_s if self.lower_bound_s else math.nan
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "plan": self.plan,
+            "poses": self.poses,
+            "planning_s": self.planning_s,
+            "bound_compute_s": self.bound_s,
+            "ordered_time_s": self.ordered_s,
+            "raster_time_s": self.raster_s,
+            "lower_bound_s": self.lower_bound_s,
+            "lower_bound_method": self.bound_method,
+            "ordered_over_raster": self.over_raster,
+            "ordered_over_bound": self.over_bound,
+            "raster_over_bound": self.raster_s / self.lower_bound_s if self.lower_bound_s else None,
+            "via_points": self.via_points,
+        }
+
+
+def synthetic_plan(target: int) -> Any:
+    """An isotropic, reciprocal, mirror-symmetric grid of about ``target`` poses.
+
+    theta_i and theta_o take ``k`` values over 0..80 degrees and phi_o runs
+    0..354 in 6 degree steps, so the classes number about ``k (k + 1) / 2 * 31``;
+    ``k`` is chosen for about 10 % more classes than ``target``, as some are
+    merged at the poles or unreachable near retroreflection.
+    """
+    from gonio.config import validate
+    from gonio.plan import PlanFile, spec_from_file
+
+    per_pair = 180.0 / _BENCH_PHI_STEP + 1.0
+    k = max(2, math.ceil(math.sqrt(2.2 * target / per_pair)))
+    theta = {"start_deg": 0.0, "stop_deg": 80.0, "count": k}
+    data = {
+        "plan": {"name": f"synthetic-{target}"},
+        "sampling": {
+            "scheme": "grid",
+            "axes": [
+                {"name": "theta_i", **theta},
+                {"name": "theta_o", **theta},
+                {"name": "phi_o", "start_deg": 0.0, "stop_deg": 354.0, "step_deg": _BENCH_PHI_STEP},
+            ],
+        },
+        "symmetry": {"isotropic": True, "reciprocal": True, "mirror": True},
+    }
+    return spec_from_file(validate(f"<synthetic {target}>", data, PlanFile), None)
+
+
+def bench_plan(
+    rig_path: Any,
+    plan_path: Any,
+    sizes: tuple[int, ...] = (1_000, 10_000, 100_000),
+    progress: Callable[[str], None] | None = None,
+) -> tuple[list[PlanBenchRow], PlanBenchFull]:
+    """Planning time on synthetic grids, and the full plan's order against its bounds."""
+    from gonio import tour
+    from gonio.plan import build_plan, load_plan
+    from gonio.rig import Rig
+
+    rig = Rig.from_toml(rig_path)
+    rows = []
+    for target in sizes:
+        if progress is not None:
+            progress(f"planning about {target:,} poses")
+        spec = synthetic_plan(target)
+        t0 = time.perf_counter()
+        plan = build_plan(rig, spec, bound=False)
+        elapsed = time.perf_counter() - t0
+        rows.append(
+            PlanBenchRow(target, plan.poses, plan.raw, elapsed, plan.ordered.time, plan.raster.time)
+        )
+    if progress is not None:
+        progress(f"planning {plan_path}")
+    spec = load_plan(plan_path)
+    t0 = time.perf_counter()
+    plan = build_plan(rig, spec, bound=False)
+    planning = time.perf_counter() - t0
+    if progress is not None:
+        progress("computing the lower bound")
+    metric = tour.Metric(rig.motion_ramp, spec.settle)
+    x = plan.ordered.joints * rig.motion_scale
+    t0 = time.perf_counter()
+    bound = tour.lower_bound(x, metric, upper=metric.path(x), iterations=spec.bound_iterations)
+    bound_s = time.perf_counter() - t0
+    full = PlanBenchFull(
+        plan=spec.name,
+        poses=plan.poses,
+        planning_s=planning,
+        bound_s=bound_s,
+        ordered_s=plan.ordered.time,
+        raster_s=plan.raster.time,
+        lower_bound_s=bound.value,
+        bound_method=bound.method,
+        via_points=sum(len(v) for v in plan.vias),
+    )
+    return rows, full

@@ -183,6 +183,120 @@ def models(as_json: JsonFlag = False) -> None:
     out.print(table)
 
 
+def _hms(seconds: float) -> str:
+    s = round(seconds)
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    import os
+    import tempfile
+
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise GonioError(f"--out {path}: cannot write there: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise GonioError(f"--out {path}: cannot write there: {exc.strerror or exc}") from None
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+@app.command("plan")
+def plan_command(
+    rig: Annotated[Path, typer.Argument(help="Rig file, e.g. configs/rigs/sim.toml.")],
+    plan: Annotated[Path, typer.Argument(help="Plan file, e.g. configs/plans/quick.toml.")],
+    out_file: Annotated[
+        Path | None,
+        typer.Option("--out", help="Also write the plan as JSON to this file (atomically)."),
+    ] = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Plan a measurement: poses, reductions, unreachable pairs, time and actuations.
+
+    The poses are ordered for the least move time; the raster order (the plan's
+    own nested loop) and a lower bound on any order are printed beside it.
+    """
+    from gonio.plan import plan_from_files
+
+    with err.status("planning"):
+        result = plan_from_files(rig, plan)
+    payload = result.as_dict()
+    if out_file is not None:
+        _write_atomically(out_file, json.dumps(payload, indent=1) + "\n")
+    if as_json:
+        _emit(payload)
+        return
+    t = payload["time_s"]
+    counts = payload["counts"]
+    summary = Table(title=f"Plan {payload['plan']!r} on rig {payload['rig']!r}", show_header=False)
+    summary.add_column("what")
+    summary.add_column("value", justify="right")
+    summary.add_row("direction pairs in the plan", f"{counts['raw']:,}")
+    for name, removed in payload["reductions"].items():
+        summary.add_row(f"  removed as {name}", f"{removed:,}")
+    summary.add_row("poses to measure", f"[bold]{counts['poses']:,}[/]")
+    summary.add_row("unreachable", f"{counts['unreachable']:,}")
+    for reason, count in payload["unreachable_by_reason"].items():
+        if count:
+            summary.add_row(f"  {reason}", f"{count:,}")
+    summary.add_row(
+        "closest approach to retroreflection", f"{payload['min_retro_separation_deg']:.2f} deg"
+    )
+    summary.add_row("via-points inserted", f"{payload['via_points']:,}")
+    summary.add_row(
+        "shutter actuations",
+        f"{payload['actuations']:,} ({payload['frames_per_pose']} per pose)",
+    )
+    out.print(summary)
+    times = Table(title="Estimated time")
+    times.add_column("")
+    times.add_column("s", justify="right")
+    times.add_column("h:mm:ss", justify="right")
+    times.add_column("vs lower bound", justify="right")
+    bound = t["lower_bound"]
+
+    def row(label: str, seconds: float | None, ratio: bool = False) -> None:
+        if seconds is None:
+            times.add_row(label, "-", "-", "")
+            return
+        vs = f"{seconds / bound:.3f}" if ratio and bound else ""
+        times.add_row(label, f"{seconds:,.1f}", _hms(seconds), vs)
+
+    row(f"moves, {payload['order']} order (move + settle)", t["ordered"], True)
+    row("moves, raster order", t["raster"], True)
+    row(f"lower bound on any order ({t['lower_bound_method']})", bound, True)
+    row("  of which moving", t["move"])
+    row("  of which settling", t["settle"])
+    row("exposure", t["exposure"])
+    row("frame overhead (readout, transfer)", t["frame_overhead"])
+    row("[bold]total[/]", t["total"])
+    out.print(times)
+    if t["raster"]:
+        out.print(f"ordered / raster = {t['ordered'] / t['raster']:.3f}")
+    if counts["unreachable"]:
+        table = Table(title="Unreachable pairs (first 10)")
+        for col in ("theta_i", "phi_i", "theta_o", "phi_o", "reason"):
+            table.add_column(col, justify="left" if col == "reason" else "right")
+        for u in payload["unreachable"][:10]:
+            table.add_row(
+                *(f"{u[k]:.1f}" for k in ("theta_i_deg", "phi_i_deg", "theta_o_deg", "phi_o_deg")),
+                u["reason"],
+            )
+        out.print(table)
+    if out_file is not None:
+        out.print(f"plan written to {out_file}")
+
+
 @bench_app.command("brdf")
 def bench_brdf(
     n: Annotated[int, typer.Option(min=1000, help="Direction pairs per evaluation.")] = 1_000_000,
@@ -273,6 +387,75 @@ def bench_bus(
     out.print(
         "ratio = median / baseline median; wire ms = the bytes at the baud rate (10 bits each) "
         "plus return delays: what a real bus would take"
+    )
+
+
+@bench_app.command("plan")
+def bench_plan(
+    rig: Annotated[Path, typer.Option(help="Rig file to plan for.")] = Path(
+        "configs/rigs/sim.toml"
+    ),
+    plan: Annotated[Path, typer.Option(help="Plan whose order is judged.")] = Path(
+        "configs/plans/full.toml"
+    ),
+    sizes: Annotated[
+        str, typer.Option(help="Comma-separated pose counts of the synthetic grids.")
+    ] = "1000,10000,100000",
+    as_json: JsonFlag = False,
+) -> None:
+    """Planning time for 1e3..1e5 poses; the full plan's order against raster and the bound."""
+    from gonio import bench
+
+    try:
+        counts = tuple(int(s) for s in sizes.split(",") if s.strip())
+    except ValueError:
+        counts = ()
+    if not counts or min(counts) < 10:
+        raise GonioError(
+            f"--sizes {sizes!r}: expected comma-separated integers >= 10, e.g. 1000,10000"
+        )
+    with err.status("benchmarking the planner") as status:
+        rows, full = bench.bench_plan(rig, plan, counts, progress=status.update)
+    if as_json:
+        _emit(
+            {
+                "benchmark": "plan",
+                "rig": str(rig),
+                "sizes": [r.as_dict() for r in rows],
+                "full_plan": full.as_dict(),
+            }
+        )
+        return
+    table = Table(title="Planning time (reductions, inverse kinematics, ordering, via-points)")
+    for col in ("target", "poses", "raw pairs", "planning s", "ordered / raster"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        table.add_row(
+            f"{r.target:,}",
+            f"{r.poses:,}",
+            f"{r.raw:,}",
+            f"{r.planning_s:.2f}",
+            f"{r.ordered_s / r.raster_s:.3f}" if r.raster_s else "-",
+        )
+    out.print(table)
+    out.print("target: 1e4 poses planned and ordered in under 5 s")
+    judge = Table(title=f"Order of plan {full.plan!r}: {full.poses:,} poses")
+    judge.add_column("")
+    judge.add_column("move + settle s", justify="right")
+    judge.add_column("ratio", justify="right")
+    judge.add_column("target", justify="right")
+    judge.add_row("ordered", f"{full.ordered_s:,.1f}", "", "")
+    judge.add_row("raster order", f"{full.raster_s:,.1f}", f"{full.over_raster:.3f}", "<= 0.7")
+    judge.add_row(
+        f"lower bound ({full.bound_method})",
+        f"{full.lower_bound_s:,.1f}",
+        f"{full.over_bound:.3f}",
+        "<= 1.3",
+    )
+    out.print(judge)
+    out.print(
+        f"ratio = ordered / that row; planning {full.planning_s:.2f} s, bound "
+        f"{full.bound_s:.2f} s, {full.via_points} via-points"
     )
 
 

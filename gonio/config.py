@@ -37,6 +37,11 @@ Decisions
 * Extending the rig file (arm lengths and the like) means: a model or field
   in :class:`RigFile`, and the matching SI field in :class:`RigConfig` filled
   in by :func:`rig_from_file`.
+* The ``[arms]`` table (the light and camera arms and the clearance they need)
+  is optional here, so that a bus-only rig (a servo test bench) still loads;
+  :class:`gonio.rig.Rig` requires it.  An arm is described by what the
+  kinematics needs: the distance from the sample centre to the head, and the
+  head's apparent diameter seen from the sample centre (``angular_size_deg``).
 """
 
 from __future__ import annotations
@@ -59,6 +64,10 @@ from gonio.errors import ConfigError
 
 __all__ = [
     "BAUDRATES",
+    "ArmFile",
+    "ArmSpec",
+    "ArmsConfig",
+    "ArmsFile",
     "CameraConfig",
     "ConfigModel",
     "DynamixelServosConfig",
@@ -160,6 +169,15 @@ def _union_members(node: Any) -> list[Any]:
     return [node]
 
 
+def _optional_model(node: Any) -> Any:
+    """The model of an optional table (``Model | None``); anything else unchanged."""
+    members = _union_members(node)
+    models = [m for m in members if _is_model(m)]
+    if len(members) == 2 and len(models) == 1 and type(None) in members:
+        return models[0]
+    return node
+
+
 def _tag_of(model: Any, discriminator: str) -> Any:
     field = model.model_fields.get(discriminator)
     args = typing.get_args(field.annotation) if field is not None else ()
@@ -197,6 +215,7 @@ def _locate(schema: type[BaseModel], loc: tuple[str | int, ...]) -> _Where:
             node = _strip_annotated(args[0]) if args else None
         else:
             text += f".{item}" if text else str(item)
+            node = _optional_model(node)
             if _is_model(node):
                 owner = node
                 field = node.model_fields.get(item)
@@ -473,6 +492,30 @@ ServosConfig = SimServosConfig | DynamixelServosConfig
 CameraConfig = SimCameraConfig | Gphoto2CameraConfig
 LightConfig = SimLightConfig | SerialLightConfig
 
+_DISTANCE_TEXT = "a number in (0, 5], metres from the sample centre to the centre of the head"
+_SIZE_TEXT = (
+    "a number in (0, 60], degrees: the head's apparent diameter seen from the sample centre"
+)
+_SEPARATION_TEXT = (
+    "a number in [0, 90), degrees: the smallest angle between the light and camera directions, "
+    "seen from the sample centre, at which the arms clear each other"
+)
+
+
+class ArmFile(ConfigModel):
+    """An ``[arms.light]`` or ``[arms.camera]`` table."""
+
+    distance_m: float = Field(gt=0.0, le=5.0, description=_DISTANCE_TEXT)
+    angular_size_deg: float = Field(gt=0.0, le=60.0, description=_SIZE_TEXT)
+
+
+class ArmsFile(ConfigModel):
+    """The ``[arms]`` table: the two arms and the clearance between them."""
+
+    light: ArmFile = Field(description="an [arms.light] table with distance_m, angular_size_deg")
+    camera: ArmFile = Field(description="an [arms.camera] table with distance_m, angular_size_deg")
+    min_separation_deg: float = Field(ge=0.0, lt=90.0, description=_SEPARATION_TEXT)
+
 
 class RigFile(ConfigModel):
     """A whole rig file, as written (degrees)."""
@@ -487,6 +530,11 @@ class RigFile(ConfigModel):
     )
     light: LightConfig = Field(
         discriminator="kind", description="a [light] table with kind = 'sim' or 'serial'"
+    )
+    arms: ArmsFile | None = Field(
+        None,
+        description="an [arms] table with min_separation_deg and [arms.light], [arms.camera] "
+        "tables",
     )
 
     @field_validator("joints")
@@ -556,6 +604,46 @@ class JointSpec:
 
 
 @dataclass(frozen=True)
+class ArmSpec:
+    """One arm of the rig, in SI units.
+
+    Attributes
+    ----------
+    distance:
+        From the sample centre to the centre of the head (light head or camera
+        body), in metres.
+    angular_size:
+        The head's apparent diameter seen from the sample centre, in radians.
+    """
+
+    distance: float
+    angular_size: float
+
+    @property
+    def half_angle(self) -> float:
+        """Half the apparent diameter, in radians."""
+        return 0.5 * self.angular_size
+
+
+@dataclass(frozen=True)
+class ArmsConfig:
+    """The light and camera arms and the clearance between them (SI units).
+
+    Attributes
+    ----------
+    light, camera:
+        The two arms.
+    min_separation:
+        Smallest angle between the light and camera directions (seen from the
+        sample centre) at which the arms clear each other, in radians.
+    """
+
+    light: ArmSpec
+    camera: ArmSpec
+    min_separation: float
+
+
+@dataclass(frozen=True)
 class RigConfig:
     """A validated rig file, in SI units.
 
@@ -569,6 +657,8 @@ class RigConfig:
         The device tables (frozen models with ``.kind``; SI units).
     source:
         The file this was loaded from.
+    arms:
+        The ``[arms]`` table in SI units, or None when the file has none.
     """
 
     name: str
@@ -578,6 +668,7 @@ class RigConfig:
     camera: CameraConfig
     light: LightConfig
     source: Path
+    arms: ArmsConfig | None = None
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -616,6 +707,18 @@ def rig_from_file(rig_file: RigFile, source: str | os.PathLike[str]) -> RigConfi
         )
         for j in rig_file.joints
     )
+    arms = None
+    if rig_file.arms is not None:
+        arms = ArmsConfig(
+            light=ArmSpec(
+                rig_file.arms.light.distance_m, math.radians(rig_file.arms.light.angular_size_deg)
+            ),
+            camera=ArmSpec(
+                rig_file.arms.camera.distance_m,
+                math.radians(rig_file.arms.camera.angular_size_deg),
+            ),
+            min_separation=math.radians(rig_file.arms.min_separation_deg),
+        )
     return RigConfig(
         name=rig_file.rig.name,
         description=rig_file.rig.description,
@@ -624,6 +727,7 @@ def rig_from_file(rig_file: RigFile, source: str | os.PathLike[str]) -> RigConfi
         camera=rig_file.camera,
         light=rig_file.light,
         source=Path(source),
+        arms=arms,
     )
 
 

@@ -94,9 +94,10 @@ def test_shipped_sim_rig_loads_in_si_units() -> None:
     assert [(j.axis, j.servo_id) for j in rig.joints] == [("z", 1), ("y", 2), ("z", 3), ("y", 4)]
     light = rig.joint("light_pitch")
     assert isinstance(light, JointSpec)
-    assert light.limits == (0.0, math.radians(85.0))
+    assert light.limits == (-math.radians(85.0), math.radians(85.0))
     assert light.limits[1] == pytest.approx(1.4835298641951802, abs=1e-15)
-    assert rig.joint("sample_yaw").limits == (-math.pi, math.pi)
+    # +-179, not +-180: the servos' single-turn range is pulses 0..4095.
+    assert rig.joint("sample_yaw").limits == (-math.radians(179.0), math.radians(179.0))
     assert rig.joint("camera_yaw").limits == pytest.approx(
         (-math.radians(175.0), math.radians(175.0))
     )
@@ -221,9 +222,9 @@ def test_duplicate_joint_name_is_rejected(tmp_path: Path) -> None:
 
 
 def test_unknown_top_level_key_lists_the_accepted_keys(tmp_path: Path) -> None:
-    message = config_error_of(rig_file(tmp_path, "arms = 2\n" + MINIMAL_RIG))
+    message = config_error_of(rig_file(tmp_path, "wheels = 2\n" + MINIMAL_RIG))
     assert message.endswith(
-        "arms: unknown key 'arms'; accepted: rig, joints, servos, camera, light"
+        "wheels: unknown key 'wheels'; accepted: rig, joints, servos, camera, light, arms"
     )
 
 

@@ -11,7 +11,6 @@ import rawpy
 from gonio.dng import CFA_PATTERNS, MIN_SIZE, write_dng
 
 
-
 @pytest.mark.parametrize("bits", [12, 14, 16])
 @pytest.mark.parametrize("cfa", sorted(CFA_PATTERNS))
 def test_cfa_frames_round_trip_through_libraw(tmp_path: Path, cfa: str, bits: int) -> None:
