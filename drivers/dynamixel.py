@@ -20,8 +20,11 @@ Decisions
   122..135) per state poll.  A missing reply is a :class:`CommError` naming the
   servo, never a dropped value.  The alert bit of a status packet means a
   hardware error; only then is Hardware Error Status read.
-* Timeouts and corrupt replies are retried ``retries`` times.  A goal that a
-  servo lost (idle, off target) is re-sent, also at most ``retries`` times.
+* Timeouts and corrupt replies are retried ``retries`` times, after waiting
+  out the reply allowance and flushing the line: a status packet does not say
+  which instruction it answers, so a late reply must not be taken for the
+  answer to the retry.  A goal that a servo lost (idle, off target) is
+  re-sent, also at most ``retries`` times.
 * Hardware errors: with ``on_hardware_error = "reboot"`` an overload or an
   input-voltage error is recovered by the documented sequence (read the
   status, REBOOT, wait for the servo to answer, restore its configuration,
@@ -566,8 +569,19 @@ class DynamixelBus:
                 break
             if attempt + 1 < attempts:
                 self._retries += 1
+                self._drain()
         who = joint() if callable(joint) else joint
         raise CommError(f"{self._where(who)}: {what} failed: {self._result_text(result, attempts)}")
+
+    def _drain(self) -> None:
+        """Let a late reply arrive, then discard it.
+
+        Status packets do not say which instruction they answer, so a reply that
+        comes after its timeout could be taken for the answer to the retry.
+        """
+        time.sleep(min(self._port.allowance_ms / 1000.0, 0.1))
+        with self._lock, contextlib.suppress(Exception):
+            self._port.clearPort()
 
     def _result_text(self, result: int, attempts: int) -> str:
         text = str(self._ph.getTxRxResult(result)).removeprefix("[TxRxResult] ")
