@@ -513,6 +513,39 @@ class Rig:
             camera_distance,
         )
 
+    def camera_pose(self, joints: Mapping[str, float] | ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """The camera's orientation and optical centre in the sample frame at one joint vector.
+
+        The camera body sits at ``camera_pos`` and looks at the sample centre;
+        its image x axis is level (along ``R_z(camera_yaw) y`` in the lab) and
+        its y axis completes OpenCV's right-handed frame (x right, y down, z
+        forward).  The chain of joint rotations fixes it, so it is defined at
+        every pose, the pole (camera_pitch = 0) included.
+
+        Returns
+        -------
+        rotation : ndarray, shape (3, 3)
+            Columns: the camera's x, y and z axes in the sample frame.
+        centre : ndarray, shape (3,)
+            The optical centre in the sample frame, metres.
+        """
+        q = self.as_array(joints)
+        if q.shape != (4,):
+            raise ValueError(f"camera_pose takes one joint vector, got shape {q.shape}")
+        sy, cy, cp = float(q[SY]), float(q[CY]), float(q[CP])
+
+        def rz(a: float) -> FloatArray:
+            c, s = math.cos(a), math.sin(a)
+            return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+        c, s = math.cos(cp), math.sin(cp)
+        ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        # at zero the camera looks straight down: x along lab y, y along lab x, z down
+        base = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+        rotation = rz(-sy) @ rz(cy) @ ry @ base
+        centre = -self._arms.camera.distance * rotation[:, 2]
+        return rotation, centre
+
     # ----------------------------------------------------------------- inverse
 
     def solve(

@@ -505,3 +505,23 @@ def test_bad_rig_files_give_one_line_errors(
 
 def test_joint_order_constant_matches_the_design() -> None:
     assert tuple(zip(ORDER, ("z", "y", "z", "y"), strict=True)) == JOINTS
+
+
+@pytest.mark.parametrize(
+    "pose",
+    [
+        {"sample_yaw": 0.0, "light_pitch": 0.3, "camera_yaw": 0.0, "camera_pitch": 0.0},
+        {"sample_yaw": 0.7, "light_pitch": -0.4, "camera_yaw": 2.5, "camera_pitch": 1.2},
+        {"sample_yaw": -2.0, "light_pitch": 1.0, "camera_yaw": -1.0, "camera_pitch": -0.8},
+    ],
+)
+def test_the_camera_looks_at_the_sample_centre_with_a_level_image_x_axis(
+    pose: dict[str, float],
+) -> None:
+    rotation, centre = RIG.camera_pose(pose)
+    np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-12)
+    assert np.linalg.det(rotation) == pytest.approx(1.0)
+    np.testing.assert_allclose(centre, RIG.forward(pose).camera_pos, atol=1e-12)
+    # the optical axis points from the camera to the sample centre
+    np.testing.assert_allclose(rotation[:, 2], -centre / np.linalg.norm(centre), atol=1e-12)
+    assert rotation[2, 0] == pytest.approx(0.0, abs=1e-12)  # image x is level
