@@ -564,7 +564,7 @@ class DynamixelBus:
                 finally:
                     self._port.is_using = False
             if result == sdk.COMM_SUCCESS:
-                return value, result
+                return value, result  # type: ignore[return-value]  # a success has its value
             if result not in _TRANSIENT:
                 break
             if attempt + 1 < attempts:

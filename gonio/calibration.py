@@ -197,7 +197,7 @@ class _CalibrationFile(ConfigModel):
     captures: list[str] = Field(default_factory=list, description="a list of capture names")
     intrinsics: _IntrinsicsFile = Field(description="an [intrinsics] table")
     light: _LightFile = Field(description="a [light] table with e_ref and d_ref_m")
-    sensor: _SensorFile = Field(default_factory=_SensorFile, description="a [sensor] table")
+    sensor: _SensorFile = Field(default_factory=_SensorFile, description="a [sensor] table")  # type: ignore[arg-type]
     camera_to_xyz: list[list[float]] = Field(
         [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
         min_length=3,

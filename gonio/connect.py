@@ -11,13 +11,17 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+from gonio.calibration import Calibration
 from gonio.config import RigConfig
-from gonio.devices import JointState, ServoBus
+from gonio.devices import Camera, JointState, Light, ServoBus
+from gonio.errors import ConfigError
 from gonio.servo_table import joint_to_pulses
 
-__all__ = ["SimulatedServoBus", "open_servo_bus"]
+__all__ = ["Devices", "SimulatedServoBus", "open_devices", "open_servo_bus"]
 
 
 class SimulatedServoBus:
@@ -104,3 +108,92 @@ def open_servo_bus(rig: RigConfig) -> ServoBus:
         emulator.close()
         raise
     return SimulatedServoBus(driver, emulator)
+
+
+@dataclass
+class Devices:
+    """The rig's devices, opened together; :meth:`close` leaves them safe.
+
+    Attributes
+    ----------
+    bus, camera, light:
+        The servo bus, the camera and the light.
+    simulated:
+        True when they are the simulated rig's.
+    scene:
+        The simulated scene (``sim.scene.Scene``), or None on real hardware.
+    true_calibration:
+        For a simulated rig, the scene's true calibration (named so); else None.
+    """
+
+    bus: ServoBus
+    camera: Camera
+    light: Light
+    simulated: bool
+    scene: Any = None
+    true_calibration: Calibration | None = None
+
+    def close(self) -> None:
+        """Light off, then close the bus (and the emulator behind a simulated one)."""
+        try:
+            self.light.set(False)
+        finally:
+            self.bus.close()
+
+
+def open_devices(rig: Any, scene: Path | None = None, workdir: Path | None = None) -> Devices:
+    """Open the servo bus, camera and light of a :class:`gonio.rig.Rig`.
+
+    A rig whose devices are of ``kind = "sim"`` starts the servo emulator, the
+    simulated light and the simulated camera (which photographs ``scene``), so
+    it needs no other process.  ``workdir`` receives a simulated scene's true
+    calibration references (flat and dark frames).
+
+    Raises
+    ------
+    ConfigError
+        A simulated camera without a scene, or a device kind this build has no
+        driver for.
+    """
+    config: RigConfig = rig.config
+    if config.arms is None:
+        raise ConfigError(f"{config.source}: arms: the rig needs an [arms] table")
+    if config.camera.kind != "sim" or config.light.kind != "sim":
+        raise ConfigError(
+            f"{config.source}: camera kind {config.camera.kind!r} / light kind "
+            f"{config.light.kind!r}: this version drives only the simulated camera and light "
+            "(kind = 'sim'); the gphoto2 camera and the serial light controller are not built yet"
+        )
+    if scene is None:
+        raise ConfigError(
+            f"{config.source}: the simulated camera needs a scene: pass --scene "
+            "(configs/scenes/*.toml)"
+        )
+    scene_mod = importlib.import_module("sim.scene")
+    loaded = scene_mod.load_scene(scene)
+    if loaded.camera.serial != config.camera.serial:
+        loaded = _with_serial(loaded, config.camera.serial)
+    bus = open_servo_bus(config)
+    try:
+        emulator = bus.emulator if isinstance(bus, SimulatedServoBus) else None
+        if emulator is None:
+            raise ConfigError(
+                f"{config.source}: the simulated camera renders from the servo emulator; "
+                "it needs [servos] kind = 'sim'"
+            )
+        light = importlib.import_module("sim.light").SimLight()
+        camera = importlib.import_module("sim.camera").SimCamera(loaded, rig, emulator, light)
+        calibration = scene_mod.true_calibration(
+            loaded, config.arms.light.distance, workdir or Path(".")
+        )
+    except BaseException:
+        bus.close()
+        raise
+    return Devices(bus, camera, light, True, loaded, calibration)
+
+
+def _with_serial(scene: Any, serial: str) -> Any:
+    """The scene with the rig file's camera serial (the ledger is keyed on the rig's)."""
+    import dataclasses
+
+    return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, serial=serial))

@@ -130,7 +130,7 @@ def write_dng(
         tags.set(Tag.BlackLevelRepeatDim, [2, 2])
         tags.set(Tag.BlackLevel, [int(black_level[c]) for c in pattern])
     matrix = np.eye(3) if color_matrix is None else np.asarray(color_matrix, dtype=np.float64)
-    tags.set(Tag.ColorMatrix1, _rationals(matrix.ravel()))
+    tags.set(Tag.ColorMatrix1, _rationals(matrix.ravel().tolist()))
     tags.set(Tag.CalibrationIlluminant1, CalibrationIlluminant.D65)
     tags.set(Tag.AsShotNeutral, [[1, 1], [1, 1], [1, 1]])
     tags.set(Tag.DNGVersion, DNGVersion.V1_4)
