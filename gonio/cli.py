@@ -459,6 +459,283 @@ def bench_plan(
     )
 
 
+@bench_app.command("raw")
+def bench_raw(
+    width: Annotated[int, typer.Option(min=22, help="Photosites per row (even).")] = 6000,
+    height: Annotated[int, typer.Option(min=22, help="Photosite rows (even).")] = 4000,
+    repeat: Annotated[int, typer.Option(min=1, help="Timings per step; the best is kept.")] = 3,
+    as_json: JsonFlag = False,
+) -> None:
+    """Decode and HDR merge of a synthetic 14-bit RGGB DNG, against a bare rawpy read."""
+    from gonio.bench_raw import bench_raw as run_bench
+
+    if width % 2 or height % 2:
+        raise GonioError(f"--width {width} --height {height}: both must be even (whole 2x2 cells)")
+    with err.status("benchmarking RAW decoding") as status:
+        result = run_bench(width, height, repeat, progress=status.update)
+    if as_json:
+        _emit(result.as_dict())
+        return
+    table = Table(
+        title=f"RAW -> radiance: {width} x {height} ({width * height / 1e6:.1f} MP), "
+        f"{result.bits}-bit {result.cfa} DNG of {result.file_mb:.0f} MB, best of {repeat}"
+    )
+    for name, justify in (
+        ("step", "left"),
+        ("seconds", "right"),
+        ("baseline", "left"),
+        ("baseline s", "right"),
+        ("ratio", "right"),
+        ("target", "right"),
+        ("", "left"),
+    ):
+        table.add_column(name, justify=justify)  # type: ignore[arg-type]
+    for r in result.rows:
+        ratio = r.ratio
+        if ratio is None:
+            ratio_text = ""
+        elif r.target is not None and ratio > r.target:
+            ratio_text = f"[bold red]{ratio:.2f}[/]"
+        else:
+            ratio_text = f"{ratio:.2f}"
+        table.add_row(
+            r.step,
+            "not measured" if r.seconds is None else f"{r.seconds:.3f}",
+            r.baseline,
+            "" if r.baseline_seconds is None else f"{r.baseline_seconds:.3f}",
+            ratio_text,
+            "" if r.target is None else f"<= {r.target:g}",
+            r.note,
+        )
+    out.print(table)
+    out.print(
+        f"ratio = time / baseline time; decode checked against the definition to "
+        f"{result.max_decode_error:.1e}; {result.workers} worker threads"
+    )
+
+
+# --------------------------------------------------------------------------- gonio shutter
+
+shutter_app = typer.Typer(
+    help="The shutter ledger: camera bodies and their actuations against rated life.",
+    invoke_without_command=True,
+)
+app.add_typer(shutter_app, name="shutter")
+
+LedgerOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--ledger",
+        help="Shutter ledger file (default: $GONIO_LEDGER, else the user's data folder).",
+    ),
+]
+
+
+def _shutter_options(
+    ctx: typer.Context, ledger: Path | None, as_json: bool
+) -> tuple[Path | None, bool]:
+    """A subcommand's --ledger and --json, else those given to ``gonio shutter`` itself."""
+    parent = ctx.obj if isinstance(ctx.obj, dict) else {}
+    return (ledger if ledger is not None else parent.get("ledger")), (
+        as_json or bool(parent.get("json"))
+    )
+
+
+def _whole_number(name: str, text: str | None, minimum: int) -> int:
+    """An integer >= ``minimum`` from the command line (``150000`` or ``150_000``), or one line."""
+    from gonio.errors import ConfigError
+
+    try:
+        value = int(text) if text is not None else None
+    except ValueError:
+        value = None
+    if value is None or value < minimum:
+        raise ConfigError(f"{name}: expected a whole number >= {minimum} (got {text!r})")
+    return value
+
+
+def _body_line(body: Any) -> str:
+    wear = (
+        f"{body.actuations:,} of {body.rated_life:,} rated actuations used "
+        f"({body.percent_used:.1f} %), {body.remaining:,} left"
+    )
+    return f"{body.serial}: {body.shutter} shutter, {wear}"
+
+
+@shutter_app.callback(invoke_without_command=True)
+def shutter_list(
+    ctx: typer.Context, ledger: LedgerOption = None, as_json: JsonFlag = False
+) -> None:
+    """List camera bodies: shutter, actuations, rated life, percent used, remaining.
+
+    `register` adds a body (or corrects its rated life); `set-count` sets its
+    count from the camera's own reading. Electronic-shutter frames are
+    recorded but do not wear the shutter.
+    """
+    if ctx.invoked_subcommand is not None:
+        ctx.obj = {"ledger": ledger, "json": as_json}
+        return
+    from gonio.capture import ShutterLedger
+
+    with ShutterLedger(ledger) as book:
+        bodies = book.bodies()
+        path = book.path
+    if as_json:
+        _emit({"ledger": str(path), "bodies": [b.as_dict() for b in bodies]})
+        return
+    if not bodies:
+        out.print(
+            f"no camera bodies in {path}; register one with "
+            "'gonio shutter register SERIAL --rated-life N'",
+            markup=False,
+            soft_wrap=True,
+        )
+        return
+    table = Table(title=f"Camera bodies in {path}")
+    for col in ("serial", "shutter", "actuations", "rated life", "used", "remaining"):
+        table.add_column(col, justify="left" if col in ("serial", "shutter") else "right")
+    table.add_column("electronic frames", justify="right")
+    for b in bodies:
+        used = f"{b.percent_used:.1f} %"
+        table.add_row(
+            b.serial,
+            b.shutter,
+            f"{b.actuations:,}",
+            f"{b.rated_life:,}",
+            f"[bold red]{used}[/]" if b.remaining <= 0 else used,
+            f"{b.remaining:,}",
+            f"{b.electronic:,}",
+        )
+    out.print(table)
+    out.print("actuations = the count set from the camera + mechanical actuations recorded since")
+
+
+@shutter_app.command("register")
+def shutter_register(
+    ctx: typer.Context,
+    serial: Annotated[str, typer.Argument(help="The camera body's serial number.")],
+    rated_life: Annotated[
+        str | None, typer.Option("--rated-life", help="Rated shutter actuations, e.g. 150000.")
+    ] = None,
+    shutter: Annotated[
+        str, typer.Option("--shutter", help="The body's shutter: mechanical or electronic.")
+    ] = "mechanical",
+    ledger: LedgerOption = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Register a camera body, or correct a registered body's rated life and shutter."""
+    from gonio.capture import ShutterLedger
+    from gonio.errors import ConfigError
+
+    ledger, as_json = _shutter_options(ctx, ledger, as_json)
+    if rated_life is None:
+        raise ConfigError(
+            "register: --rated-life N is required (the rated shutter actuations, e.g. 150000)"
+        )
+    life = _whole_number("--rated-life", rated_life, 1)
+    if shutter not in ("mechanical", "electronic"):
+        raise ConfigError(f"--shutter: accepted: mechanical, electronic (got {shutter!r})")
+    with ShutterLedger(ledger) as book:
+        created = book.find(serial) is None
+        body = book.register(serial, life, shutter)  # type: ignore[arg-type]
+    if as_json:
+        _emit({"created": created, "body": body.as_dict()})
+        return
+    out.print(
+        f"{'registered' if created else 'updated'} {_body_line(body)}", markup=False, soft_wrap=True
+    )
+
+
+@shutter_app.command("set-count")
+def shutter_set_count(
+    ctx: typer.Context,
+    serial: Annotated[str, typer.Argument(help="A registered camera body's serial number.")],
+    count: Annotated[
+        str | None, typer.Argument(help="The actuation count the camera reports now.")
+    ] = None,
+    note: Annotated[str, typer.Option("--note", help="Where the reading came from.")] = "",
+    ledger: LedgerOption = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Set a body's count to the camera's own reading (kept as a dated adjustment)."""
+    from gonio.capture import ShutterLedger
+
+    ledger, as_json = _shutter_options(ctx, ledger, as_json)
+    value = _whole_number("set-count N", count, 0)
+    with ShutterLedger(ledger) as book:
+        body = book.set_count(serial, value, note)
+        adjustment = book.adjustments(serial)[-1]
+    if as_json:
+        _emit(
+            {
+                "body": body.as_dict(),
+                "adjustment": {
+                    "date": adjustment.date,
+                    "reading": adjustment.reading,
+                    "before": adjustment.before,
+                    "offset": adjustment.offset,
+                    "note": adjustment.note,
+                },
+            }
+        )
+        return
+    out.print(
+        f"set {_body_line(body)} (was {adjustment.before:,}; recorded {adjustment.date})",
+        markup=False,
+        soft_wrap=True,
+    )
+
+
+@app.command("export")
+def export_command(
+    run: Annotated[Path, typer.Argument(help="A run folder (the one holding run.sqlite).")],
+    fmt: Annotated[
+        str | None,
+        typer.Option("--format", help="csv (the sample interchange CSV) or merl (MERL .binary)."),
+    ] = None,
+    out_file: Annotated[
+        Path | None, typer.Option("--out", help="The file to write (atomically; replaced).")
+    ] = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Export a run's BRDF samples as the interchange CSV or a MERL .binary table.
+
+    A run still being measured can be exported: the file holds the poses
+    committed so far. MERL cells hold the mean of their samples; empty cells
+    are -1 (see the README for the conventions).
+    """
+    from gonio.store import EXPORT_FORMATS, RunStore, export_csv, export_merl
+
+    if fmt not in EXPORT_FORMATS:
+        given = "is required" if fmt is None else f"{fmt!r} is not a format"
+        raise GonioError(f"--format {given}; accepted: {', '.join(EXPORT_FORMATS)}")
+    if out_file is None:
+        raise GonioError("--out FILE is required: the file to write the export to")
+    with RunStore.open(run, readonly=True) as store:
+        samples = store.samples()
+        summary = store.summary()
+    with err.status(f"writing {out_file}"):
+        result = export_csv(samples, out_file) if fmt == "csv" else export_merl(samples, out_file)
+    payload = {
+        "run": str(run),
+        "run_status": summary.status,
+        "poses_done": summary.done,
+        **result.as_dict(),
+    }
+    if as_json:
+        _emit(payload)
+        return
+    line = f"wrote {result.samples:,} samples of run {run} ({summary.status}, "
+    line += f"{summary.done:,} poses done) to {out_file} as {fmt}"
+    if result.cells is not None:
+        line += f": {result.cells:,} of 1,458,000 cells filled"
+        if result.dropped:
+            line += f", {result.dropped:,} samples below the horizon left out"
+        if result.clipped:
+            line += f", {result.clipped:,} negative cell means written as 0"
+    out.print(line, markup=False, highlight=False, soft_wrap=True)
+
+
 def _version(value: bool) -> None:
     if value:
         out.print(f"gonio {__version__}")

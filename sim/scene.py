@@ -136,7 +136,7 @@ class _SceneFile(ConfigModel):
     sample: _SampleFile = Field(description="a [sample] table")
     light: _LightFile = Field(description="a [light] table with intensity or spectrum")
     camera: _CameraFile = Field(description="a [camera] table")
-    sensor: _SensorFile = Field(default_factory=_SensorFile, description="a [sensor] table")
+    sensor: _SensorFile = Field(default_factory=_SensorFile, description="a [sensor] table")  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -348,22 +348,50 @@ def intrinsics(scene: Scene) -> Intrinsics:
     return Intrinsics(c.width, c.height, c.focal_pixels, c.focal_pixels, c.cx, c.cy, c.distortion)
 
 
-def true_calibration(scene: Scene, light_distance_m: float) -> Calibration:
+def true_calibration(
+    scene: Scene, light_distance_m: float, directory: str | os.PathLike[str]
+) -> Calibration:
     """The calibration this scene really has (named so: nothing measured it).
 
     ``E_ref`` is in the camera units of :mod:`gonio.calibration`: at the
     reference distance (the light arm's length) and normal incidence, the
     normalised signal per second at ISO 100 that a BRDF of 1/sr would give,
-    after flat-fielding.  The flat field's mean is folded in, as radiometry
-    divides by a unit-mean flat.
+    after flat-fielding.  The flat field (vignetting times PRNU, at superpixel
+    resolution, unit mean) and the dark frame (dark current in normalised
+    units per second at ISO 100) are written into ``directory`` as
+    ``true-flat.npy`` and ``true-dark.npy``.
     """
-    from sim.render import flat_field
+    from sim.render import Region, channel_map, flat_field
 
-    s = scene.sensor
-    full_scale = [s.white_level - b for b in s.black_level]
-    flat_mean = float(flat_field(scene).mean())
+    s, c = scene.sensor, scene.camera
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    full_scale = np.array([s.white_level - b for b in s.black_level], dtype=np.float64)
+    photosites = flat_field(scene)
+    mean = float(photosites.mean())
+    relative = photosites / mean
+    if c.cfa is None:
+        flat = relative
+        dark = np.full(relative.shape, s.dark_current_e_s / (s.gain_e_per_dn * full_scale[0]))
+    else:
+        colours = channel_map(scene, Region(0, c.height, 0, c.width))
+        h, w = c.height // 2, c.width // 2
+        flat = np.zeros((h, w, 3))
+        count = np.zeros((h, w, 3))
+        for di in (0, 1):
+            for dj in (0, 1):
+                ch = colours[di, dj]
+                flat[..., ch] += relative[di::2, dj::2]
+                count[..., ch] += 1
+        flat /= count
+        dark = np.broadcast_to(
+            s.dark_current_e_s / (s.gain_e_per_dn * full_scale), (h, w, 3)
+        ).copy()
+    flat_path, dark_path = directory / "true-flat.npy", directory / "true-dark.npy"
+    np.save(flat_path, flat)
+    np.save(dark_path, dark)
     e_ref = tuple(
-        r * i / light_distance_m**2 * flat_mean / (s.gain_e_per_dn * fs)
+        float(r * i / light_distance_m**2 * mean / (s.gain_e_per_dn * fs))
         for r, i, fs in zip(s.responsivity, scene.intensity, full_scale, strict=True)
     )
     gain_e = s.gain_e_per_dn * float(np.mean(full_scale))
@@ -371,6 +399,8 @@ def true_calibration(scene: Scene, light_distance_m: float) -> Calibration:
         intrinsics=intrinsics(scene),
         light=LightReference(e_ref, light_distance_m),
         sensor=SensorModel(iso_reference=100, gain_e=gain_e, read_noise_e=s.read_noise_e),
+        dark=dark_path,
+        flat=flat_path,
         source="true (simulator)",
         date="",
         captures=(),

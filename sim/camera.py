@@ -1,0 +1,156 @@
+"""The simulated camera: renders the sample where the servos *really* are and writes a DNG.
+
+:class:`SimCamera` implements :class:`gonio.devices.Camera`.  At each capture it
+calls ``on_trigger`` first (the shutter ledger counts the actuation before
+anything can fail), reads the servo emulator's true joint state (the output
+shafts, backlash included: not what the planner asked for), renders the region
+of interest with :func:`sim.render.render` under the simulated light's present
+output, integrates over the exposure in simulated time (it never sleeps
+through an exposure), adds shot noise, dark current, read noise and PRNU with
+a seeded generator, quantises, clips at the white level and writes a DNG with
+:func:`gonio.dng.write_dng`.  So a wrong inverse kinematics or unit conversion
+anywhere upstream shows up as a wrong image.
+
+The camera pose is the rig's (:meth:`gonio.rig.Rig.camera_pose`) at the true
+joints: the camera looks at the sample centre with its image x axis level.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gonio.devices import CaptureInfo
+from gonio.dng import write_dng
+from gonio.errors import CaptureError
+from gonio.servo_table import pulses_to_joint
+from sim.light import SimLight
+from sim.render import Region, channel_map, render
+from sim.scene import Scene
+
+__all__ = ["SimCamera", "Truth"]
+
+
+@dataclass(frozen=True)
+class Truth:
+    """What the camera really saw at its last capture (for tests and diagnostics)."""
+
+    joints: dict[str, float]
+    region: Region
+    exposure_s: float
+    iso: int
+    light_output: float
+
+
+class SimCamera:
+    """A camera that photographs the simulated rig (see the module docstring).
+
+    Parameters
+    ----------
+    scene:
+        The sample, light, lens and sensor.
+    rig:
+        The rig's kinematics (a :class:`gonio.rig.Rig`).
+    emulator:
+        The servo emulator whose true state the camera renders from.
+    light:
+        The simulated light.
+    seed:
+        Seeds the noise (default: the scene's sensor seed).
+    """
+
+    shutter = "mechanical"
+
+    def __init__(
+        self,
+        scene: Scene,
+        rig: Any,
+        emulator: Any,
+        light: SimLight,
+        *,
+        seed: int | None = None,
+    ) -> None:
+        self.scene = scene
+        self.rig = rig
+        self.emulator = emulator
+        self.light = light
+        self.serial = scene.camera.serial
+        self._rng = np.random.default_rng(scene.sensor.seed if seed is None else seed)
+        self.frames = 0
+        self.last: Truth | None = None
+
+    def true_joints(self) -> dict[str, float]:
+        """The joint angles the servos' output shafts are really at, radians."""
+        out = {}
+        for spec in self.rig.config.joints:
+            state = self.emulator.servo(spec.servo_id)
+            out[spec.name] = float(
+                pulses_to_joint(
+                    state.output_position,
+                    gear_ratio=spec.gear_ratio,
+                    direction=spec.direction,
+                    zero_offset=spec.zero_offset,
+                )
+            )
+        return out
+
+    def capture(
+        self, exposure_s: float, iso: int, path: Path, on_trigger: Callable[[], None]
+    ) -> CaptureInfo:
+        """Take one frame and write it to ``path`` as a DNG (see the module docstring)."""
+        if not (math.isfinite(exposure_s) and 0.0 < exposure_s <= 3600.0):
+            raise CaptureError(
+                f"camera {self.serial}: exposure {exposure_s} s; expected a time in (0, 3600] s"
+            )
+        if not 100 <= int(iso) <= 102400:
+            raise CaptureError(f"camera {self.serial}: ISO {iso}; expected 100..102400")
+        on_trigger()
+        self.frames += 1
+        joints = self.true_joints()
+        arms = self.rig.forward(joints)
+        rotation, centre = self.rig.camera_pose(joints)
+        output = self.light.output
+        region, rate = render(self.scene, rotation, centre, arms.light_pos, light_level=output)
+        raw, white = self._expose(region, rate, exposure_s, int(iso))
+        s = self.scene.sensor
+        try:
+            write_dng(
+                path,
+                raw,
+                cfa=self.scene.camera.cfa,
+                black_level=s.black_level,
+                white_level=white,
+                camera_model=self.scene.camera.model,
+                exposure_s=exposure_s,
+                iso=int(iso),
+                serial=self.serial,
+            )
+        except OSError as exc:
+            raise CaptureError(f"camera {self.serial}: cannot write {path}: {exc}") from None
+        self.last = Truth(joints, region, exposure_s, int(iso), output)
+        return CaptureInfo(Path(path), exposure_s, int(iso), "mechanical", True)
+
+    def _expose(
+        self, region: Region, rate: NDArray[np.float64], exposure_s: float, iso: int
+    ) -> tuple[NDArray[np.uint16], int]:
+        """The frame's DN and its white level (where it really clips at this ISO)."""
+        c, s = self.scene.camera, self.scene.sensor
+        mean = np.full((c.height, c.width), s.dark_current_e_s * exposure_s)
+        mean[region.top : region.bottom, region.left : region.right] += rate * exposure_s
+        electrons = self._rng.poisson(np.minimum(mean, 4.0 * s.full_well_e)).astype(np.float64)
+        np.minimum(electrons, s.full_well_e, out=electrons)
+        if s.read_noise_e > 0:
+            electrons += self._rng.normal(0.0, s.read_noise_e, electrons.shape)
+        gain = s.gain_e_per_dn * 100.0 / iso  # electrons per DN at this ISO
+        whole = Region(0, c.height, 0, c.width)
+        black = np.asarray(s.black_level, dtype=np.float64)[channel_map(self.scene, whole)]
+        # a full well reads below the ADC's top at low gain: that is where this ISO clips
+        white = min(s.white_level, int(min(s.black_level) + s.full_well_e / gain))
+        dn = np.rint(electrons / gain + black)
+        return np.clip(dn, 0, white).astype(np.uint16), white
