@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/gonio demo --plot demo-lobes.png
+	$(BIN)/gonio demo
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

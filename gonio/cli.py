@@ -76,14 +76,7 @@ def _emit(payload: dict[str, Any]) -> None:
     sys.stdout.write(json.dumps(payload) + "\n")
 
 
-@app.command()
-def demo(
-    plot: Annotated[
-        Path | None,
-        typer.Option(help="Also draw each material's lobe (light at 45 deg) into this PNG."),
-    ] = None,
-    as_json: JsonFlag = False,
-) -> None:
+def _demo_materials(plot: Path | None, as_json: bool) -> None:
     """Directional albedo of a set of materials, one per model, seen from five angles.
 
     A material reflecting more than it receives (albedo > 1) is flagged: the
@@ -734,6 +727,234 @@ def export_command(
         if result.clipped:
             line += f", {result.clipped:,} negative cell means written as 0"
     out.print(line, markup=False, highlight=False, soft_wrap=True)
+
+
+class _RunProgress:
+    """The acquisition's progress display (a consumer): poses, ETA, actuations, samples."""
+
+    def __init__(self, console: Console) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self.console = console
+        self.progress = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            TextColumn("{task.fields[extra]}"),
+            console=console,
+        )
+        self.task: Any = None
+        self.samples = 0
+        self.info: Any = None
+        self.ledger: Any = None
+
+    def on_start(self, info: Any) -> None:
+        from gonio.capture import ShutterLedger
+
+        self.info = info
+        self.ledger = ShutterLedger(info.ledger)
+        self.progress.start()
+        self.task = self.progress.add_task(
+            "measuring poses", total=info.poses_total, completed=info.poses_done, extra=""
+        )
+
+    def on_samples(self, samples: Any) -> None:
+        self.samples += len(samples.value)
+        spent = len(self.ledger.run_actuations(self.info.run_id))
+        budget = f" of {self.info.budget:,}" if self.info.budget else ""
+        self.progress.update(
+            self.task,
+            advance=1,
+            extra=f"actuations {spent:,}{budget}, samples {self.samples:,}",
+        )
+
+    def on_stop(self, status: str) -> None:
+        self.progress.stop()
+        if self.ledger is not None:
+            self.ledger.close()
+
+
+def _print_outcome(outcome: Any) -> None:
+    table = Table(title=f"Run {outcome.run}: {outcome.status}", show_header=False)
+    table.add_column("")
+    table.add_column("", justify="right")
+    for label, value in (
+        ("poses measured", f"{outcome.poses_done} of {outcome.poses_total}"),
+        ("poses failed (resume to retry)", str(outcome.poses_failed)),
+        ("pairs the rig cannot reach", str(outcome.poses_unreachable)),
+        ("shutter actuations (this run, all attempts)", f"{outcome.actuations_run:,}"),
+        ("frames stored", f"{outcome.captures_stored:,}"),
+        ("BRDF samples", f"{outcome.samples:,}"),
+        ("wall time", f"{outcome.wall_s:.1f} s"),
+        ("calibration", outcome.calibration),
+    ):
+        table.add_row(label, value)
+    out.print(table)
+    for note in outcome.notes:
+        out.print(f"note: {note}")
+
+
+@app.command("acquire")
+def acquire_command(
+    rig: Annotated[Path | None, typer.Option(help="Rig file (configs/rigs/).")] = None,
+    plan: Annotated[Path | None, typer.Option(help="Plan file (configs/plans/).")] = None,
+    scene: Annotated[
+        Path | None, typer.Option(help="Scene a simulated rig photographs (configs/scenes/).")
+    ] = None,
+    calib: Annotated[
+        Path | None, typer.Option(help="Calibration file; a simulated run defaults to the truth.")
+    ] = None,
+    out_dir: Annotated[Path | None, typer.Option("--out", help="New run folder.")] = None,
+    resume_run: Annotated[
+        Path | None, typer.Option("--resume", help="Carry on with this run folder.")
+    ] = None,
+    ledger: Annotated[Path | None, typer.Option(help="Shutter ledger (SQLite) to use.")] = None,
+    budget: Annotated[
+        int | None, typer.Option(min=1, help="Most shutter actuations this run may spend.")
+    ] = None,
+    over_budget: Annotated[
+        str, typer.Option(help="refuse | coarsen | priority, when the plan costs more.")
+    ] = "refuse",
+    prior: Annotated[
+        str | None,
+        typer.Option(
+            help="BRDF guess that sizes each pose's bracket: 'scene' (simulation) or "
+            "'MODEL:name=value,...'; without one, the plan's fixed frames."
+        ),
+    ] = None,
+    patches: Annotated[int, typer.Option(min=1, max=256, help="Patch grid per side.")] = 16,
+    sample_mm: Annotated[
+        float | None, typer.Option(help="Sample size (mm); a simulated scene knows its own.")
+    ] = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Measure a material: plan, move, capture, convert, store; or resume a run."""
+    from gonio import acquire
+    from gonio.errors import ConfigError
+
+    if over_budget not in ("refuse", "coarsen", "priority"):
+        raise ConfigError(f"--over-budget: {over_budget!r}; accepted: refuse, coarsen, priority")
+    progress = [] if as_json else [_RunProgress(err)]
+    say = (lambda _m: None) if as_json else (lambda m: err.print(m, highlight=False))
+    if resume_run is not None:
+        if any(v is not None for v in (rig, plan, scene, calib, out_dir)):
+            raise ConfigError(
+                "--resume takes the run's own rig, plan, scene and calibration; "
+                "give only --resume RUN (and optionally --ledger)"
+            )
+        outcome = acquire.resume(resume_run, ledger=ledger, consumers=progress, say=say)
+    else:
+        missing = [
+            n for n, v in (("--rig", rig), ("--plan", plan), ("--out", out_dir)) if v is None
+        ]
+        if missing:
+            raise ConfigError(f"gonio acquire needs {', '.join(missing)} (or --resume RUN)")
+        outcome = acquire.start(
+            rig_path=rig,  # type: ignore[arg-type]  # checked just above
+            plan_path=plan,  # type: ignore[arg-type]
+            out=out_dir,  # type: ignore[arg-type]
+            scene_path=scene,
+            calibration_path=calib,
+            ledger=ledger,
+            budget=budget,
+            over_budget=over_budget,
+            prior=prior,
+            patches=patches,
+            sample_size_mm=sample_mm,
+            consumers=progress,
+            say=say,
+        )
+    if as_json:
+        _emit(outcome.as_dict())
+    else:
+        _print_outcome(outcome)
+
+
+@app.command()
+def demo(
+    out_dir: Annotated[
+        Path | None,
+        typer.Option("--out", help="Run folder (default: a new one under demo-runs/)."),
+    ] = None,
+    scene: Annotated[Path, typer.Option(help="Scene to measure.")] = Path(
+        "configs/scenes/gold.toml"
+    ),
+    plan: Annotated[Path, typer.Option(help="Plan to run.")] = Path("configs/plans/quick.toml"),
+    rig: Annotated[Path, typer.Option(help="Simulated rig.")] = Path("configs/rigs/sim.toml"),
+    ledger: Annotated[
+        Path | None,
+        typer.Option(help="Shutter ledger (default: demo-runs/shutter-ledger.sqlite)."),
+    ] = None,
+    materials: Annotated[
+        bool,
+        typer.Option("--materials", help="Instead: the albedo table of one material per model."),
+    ] = False,
+    plot: Annotated[
+        Path | None,
+        typer.Option(help="With --materials: draw each lobe (light at 45 deg) into this PNG."),
+    ] = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """A complete simulated acquisition of the gold scene: what was measured, what it cost."""
+    import datetime as dt
+
+    if materials:
+        _demo_materials(plot, as_json)
+        return
+    from gonio import acquire
+    from gonio.store import RunStore
+
+    for path, what in ((scene, "--scene"), (plan, "--plan"), (rig, "--rig")):
+        if not path.is_file():
+            raise GonioError(f"{what}: {path} not found; run the demo from the project folder")
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    run_dir = out_dir or Path("demo-runs") / f"{scene.stem}-{stamp}"
+    the_ledger = ledger or (run_dir.parent / "shutter-ledger.sqlite")
+    progress = [] if as_json else [_RunProgress(err)]
+    outcome = acquire.start(
+        rig_path=rig,
+        plan_path=plan,
+        out=run_dir,
+        scene_path=scene,
+        ledger=the_ledger,
+        prior="scene",
+        consumers=progress,
+        say=(lambda _m: None) if as_json else (lambda m: err.print(m, highlight=False)),
+    )
+    with RunStore.open(run_dir, readonly=True) as store:
+        samples = store.samples()
+    summary = {
+        **outcome.as_dict(),
+        "scene": str(scene),
+        "plan": str(plan),
+        "ledger": str(the_ledger),
+        "theta_o_range_deg": [
+            float(np.degrees(np.arccos(np.clip(samples.wo[:, 2].max(), -1, 1)))),
+            float(np.degrees(np.arccos(np.clip(samples.wo[:, 2].min(), -1, 1)))),
+        ]
+        if len(samples.value)
+        else None,
+    }
+    if as_json:
+        _emit(summary)
+        return
+    _print_outcome(outcome)
+    out.print(
+        f"measured {outcome.samples:,} BRDF samples of {scene.stem} with "
+        f"{outcome.actuations_run} shutter actuations; files in {run_dir}, "
+        f"ledger {the_ledger}"
+    )
+    out.print(f"export them: gonio export {run_dir} --format csv --out {scene.stem}.csv")
 
 
 def _version(value: bool) -> None:

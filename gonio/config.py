@@ -404,6 +404,31 @@ class _BusOptions(ConfigModel):
     )
 
 
+class FaultFile(ConfigModel):
+    """One injected fault of a simulated device (see ``sim/faults.py``)."""
+
+    kind: Literal[
+        "drop",
+        "corrupt",
+        "garbage",
+        "delay",
+        "lost_instruction",
+        "hardware",
+        "silent",
+        "no_file",
+        "corrupt_file",
+    ] = Field(
+        description="a fault kind: servos: drop, corrupt, garbage, delay, lost_instruction, "
+        "hardware, silent; camera: no_file, corrupt_file",
+    )
+    servo: int | None = Field(None, ge=0, le=252, description="a servo ID (default: every one)")
+    probability: float = Field(1.0, ge=0.0, le=1.0, description="a number in [0, 1]")
+    after: int = Field(0, ge=0, description="an integer >= 0: events to let pass first")
+    count: int | None = Field(1, ge=0, description="an integer >= 0: most times it fires")
+    bit: int = Field(0x20, ge=1, le=255, description="a Hardware Error Status bit (hardware)")
+    delay_s: float = Field(0.2, ge=0.0, le=10.0, description="seconds (delay)")
+
+
 class SimServosConfig(_BusOptions):
     """``[servos] kind = "sim"``: the real driver against the servo emulator on a pty."""
 
@@ -427,6 +452,9 @@ class SimServosConfig(_BusOptions):
         0.0, ge=0.0, le=5.0, description="a number 0..5, seconds the position loop takes to settle"
     )
     seed: int = Field(0, ge=0, description="an integer >= 0, seeds the emulator's noise")
+    faults: list[FaultFile] = Field(
+        default_factory=list, description="a list of faults to inject (tables with kind ...)"
+    )
 
 
 class DynamixelServosConfig(_BusOptions):
@@ -462,6 +490,9 @@ class SimCameraConfig(_CameraBase):
     """``[camera] kind = "sim"``: the rendering camera."""
 
     kind: Literal["sim"] = Field(description="'sim' or 'gphoto2'")
+    faults: list[FaultFile] = Field(
+        default_factory=list, description="a list of faults to inject (tables with kind ...)"
+    )
 
 
 class Gphoto2CameraConfig(_CameraBase):

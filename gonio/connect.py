@@ -91,7 +91,12 @@ def open_servo_bus(rig: RigConfig) -> ServoBus:
             zero_offset=joint.zero_offset,
         )
         positions[joint.servo_id] = float(pulses)
+    faults_mod = importlib.import_module("sim.faults")
+    faults = faults_mod.FaultInjector(
+        [faults_mod.Fault(**f.model_dump()) for f in servos.faults], servos.seed
+    )
     emulator = emulator_cls(
+        faults=faults,
         ids=[joint.servo_id for joint in rig.joints],
         model=servos.model,
         time_scale=servos.time_scale,
@@ -182,7 +187,14 @@ def open_devices(rig: Any, scene: Path | None = None, workdir: Path | None = Non
                 "it needs [servos] kind = 'sim'"
             )
         light = importlib.import_module("sim.light").SimLight()
-        camera = importlib.import_module("sim.camera").SimCamera(loaded, rig, emulator, light)
+        faults_mod = importlib.import_module("sim.faults")
+        camera_faults = faults_mod.FaultInjector(
+            [faults_mod.Fault(**f.model_dump()) for f in config.camera.faults],  # type: ignore[union-attr]
+            loaded.sensor.seed,
+        )
+        camera = importlib.import_module("sim.camera").SimCamera(
+            loaded, rig, emulator, light, faults=camera_faults
+        )
         calibration = scene_mod.true_calibration(
             loaded, config.arms.light.distance, workdir or Path(".")
         )

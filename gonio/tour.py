@@ -293,6 +293,8 @@ def _improve(
             if i + length > m - 1 or length >= m - 2:
                 break
             seg = tour[i : i + length]
+            if dummy in seg:  # the dummy only marks the path's ends; it has no candidates
+                continue
             first, last = seg[0], seg[-1]
             prev = tour[i - 1]
             nxt = tour[(i + length) % m]

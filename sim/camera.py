@@ -30,6 +30,7 @@ from gonio.devices import CaptureInfo
 from gonio.dng import write_dng
 from gonio.errors import CaptureError
 from gonio.servo_table import pulses_to_joint
+from sim.faults import FaultInjector
 from sim.light import SimLight
 from sim.render import Region, channel_map, render
 from sim.scene import Scene
@@ -63,6 +64,10 @@ class SimCamera:
         The simulated light.
     seed:
         Seeds the noise (default: the scene's sensor seed).
+    faults:
+        Injected failures: ``no_file`` (the shutter fires, no file arrives: a
+        CaptureError after the trigger) and ``corrupt_file`` (the file is cut
+        short, as a broken transfer leaves it).
     """
 
     shutter = "mechanical"
@@ -75,6 +80,7 @@ class SimCamera:
         light: SimLight,
         *,
         seed: int | None = None,
+        faults: FaultInjector | None = None,
     ) -> None:
         self.scene = scene
         self.rig = rig
@@ -84,6 +90,7 @@ class SimCamera:
         self._rng = np.random.default_rng(scene.sensor.seed if seed is None else seed)
         self.frames = 0
         self.last: Truth | None = None
+        self.faults = faults or FaultInjector()
 
     def true_joints(self) -> dict[str, float]:
         """The joint angles the servos' output shafts are really at, radians."""
@@ -112,6 +119,10 @@ class SimCamera:
             raise CaptureError(f"camera {self.serial}: ISO {iso}; expected 100..102400")
         on_trigger()
         self.frames += 1
+        if self.faults.fire("no_file", 0):
+            raise CaptureError(
+                f"camera {self.serial}: the shutter fired but no file arrived for {path}"
+            )
         joints = self.true_joints()
         arms = self.rig.forward(joints)
         rotation, centre = self.rig.camera_pose(joints)
@@ -133,6 +144,8 @@ class SimCamera:
             )
         except OSError as exc:
             raise CaptureError(f"camera {self.serial}: cannot write {path}: {exc}") from None
+        if self.faults.fire("corrupt_file", 0):
+            Path(path).write_bytes(Path(path).read_bytes()[:4096])  # a transfer cut short
         self.last = Truth(joints, region, exposure_s, int(iso), output)
         return CaptureInfo(Path(path), exposure_s, int(iso), "mechanical", True)
 

@@ -32,6 +32,9 @@ Kinds the servo emulator understands
     The status packet is replaced by ``payload`` (any bytes: for testing how a
     client copes with what a faulty device might send).
 
+Kinds the simulated camera understands (device 0): ``no_file`` (the shutter
+fires but no file arrives) and ``corrupt_file`` (the file is cut short).
+
 Counting: each fault sees the events of its kind for its servo (``servo=None``
 means any servo), lets the first ``after`` pass, then fires with
 ``probability`` on each, at most ``count`` times (``None``: no limit).
@@ -55,6 +58,8 @@ FAULT_KINDS = (
     "hardware",
     "silent",
     "replace",
+    "no_file",
+    "corrupt_file",
 )
 
 

@@ -21,8 +21,8 @@ def gonio(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-def test_demo_json_is_one_object_with_every_material_and_flags_the_non_conserving_one():
-    run = gonio("demo", "--json")
+def test_demo_materials_json_is_one_object_with_every_material_and_flags_the_non_conserving_one():
+    run = gonio("demo", "--materials", "--json")
     assert run.returncode == 0, run.stderr
     payload = json.loads(run.stdout)
     rows = {row["material"]: row for row in payload["materials"]}
@@ -35,8 +35,8 @@ def test_demo_json_is_one_object_with_every_material_and_flags_the_non_conservin
     assert rows["Phong, original"]["reciprocal"] is False
 
 
-def test_demo_prints_a_table_for_people():
-    run = gonio("demo")
+def test_demo_materials_prints_a_table_for_people():
+    run = gonio("demo", "--materials")
     assert run.returncode == 0, run.stderr
     assert "matte white" in run.stdout
     assert "89 deg" in run.stdout
@@ -85,14 +85,14 @@ def test_a_bad_option_value_is_a_usage_error_with_exit_code_2():
 
 def test_demo_draws_the_lobes_when_asked(tmp_path):
     target = tmp_path / "lobes.png"
-    run = gonio("demo", "--plot", str(target), "--json")
+    run = gonio("demo", "--materials", "--plot", str(target), "--json")
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["plot"] == str(target)
     assert target.stat().st_size > 1000
 
 
 def test_demo_plot_into_a_missing_folder_is_one_line_and_exit_code_2(tmp_path):
-    run = gonio("demo", "--plot", str(tmp_path / "nowhere" / "lobes.png"))
+    run = gonio("demo", "--materials", "--plot", str(tmp_path / "nowhere" / "lobes.png"))
     assert run.returncode == 2
     assert len(run.stderr.strip().splitlines()) == 1
     assert "cannot write the plot" in run.stderr

@@ -1,0 +1,246 @@
+"""Acquisition end to end on the simulated rig: real driver, emulator, camera, LibRaw, SQLite."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gonio import acquire
+from gonio.capture import ShutterLedger
+from gonio.errors import BudgetError, ServoHardwareError
+from gonio.store import RunStore
+from sim.scene import load_scene
+
+REPO = Path(__file__).resolve().parents[2]
+SCENES = REPO / "configs" / "scenes"
+SIM_RIG = REPO / "configs" / "rigs" / "sim.toml"
+
+PLAN = """
+[plan]
+name = "small"
+[sampling]
+scheme = "list"
+pairs_deg = [
+    [30.0, 0.0, 30.0, 180.0],
+    [30.0, 0.0, 50.0, 180.0],
+    [45.0, 0.0, 20.0, 180.0],
+    [45.0, 0.0, 45.0, 90.0],
+    [60.0, 0.0, 60.0, 180.0],
+    [20.0, 0.0, 40.0, 150.0],
+    [0.0, 0.0, 0.0, 0.0],
+]
+[timing]
+settle_s = 0.1
+exposure_s = 0.01
+frames_per_pose = 1
+frame_overhead_s = 0.1
+"""
+
+
+def rig_file(
+    tmp_path: Path, servo_faults: str = "", camera_faults: str = "", time_scale: float = 40.0
+) -> Path:
+    text = SIM_RIG.read_text().replace("time_scale = 10.0", f"time_scale = {time_scale}")
+    assert f"time_scale = {time_scale}" in text
+    if servo_faults:
+        text = text.replace(
+            '[servos]\nkind = "sim"', f'[servos]\nkind = "sim"\nfaults = {servo_faults}'
+        )
+    if camera_faults:
+        text = text.replace(
+            '[camera]\nkind = "sim"', f'[camera]\nkind = "sim"\nfaults = {camera_faults}'
+        )
+    path = tmp_path / "rig.toml"
+    path.write_text(text)
+    return path
+
+
+def plan_file(tmp_path: Path, text: str = PLAN) -> Path:
+    path = tmp_path / "plan.toml"
+    path.write_text(text)
+    return path
+
+
+def start(tmp_path: Path, rig: Path | None = None, **kw: object) -> acquire.RunOutcome:
+    return acquire.start(
+        rig_path=rig or rig_file(tmp_path),
+        plan_path=kw.pop("plan", None) or plan_file(tmp_path),  # type: ignore[arg-type]
+        out=tmp_path / "run",
+        scene_path=kw.pop("scene", SCENES / "plastic.toml"),  # type: ignore[arg-type]
+        ledger=tmp_path / "ledger.sqlite",
+        **kw,  # type: ignore[arg-type]
+    )
+
+
+def test_a_small_plan_measures_the_scene_brdf_with_honest_sigma(tmp_path: Path) -> None:
+    outcome = start(tmp_path, prior="scene")
+    assert outcome.status == "complete"
+    assert outcome.poses_unreachable == 1  # exact retroreflection at the pole
+    assert outcome.poses_done == outcome.poses_total == 6
+    with RunStore.open(outcome.run, readonly=True) as store:
+        samples = store.samples()
+        captures = store.captures()
+        assert store.integrity_check(verify_files=True) == []
+    scene = load_scene(SCENES / "plastic.toml")
+    truth = scene.model.eval(samples.wi, samples.wo, scene.params)
+    z = (samples.value - truth) / samples.sigma
+    assert abs(float(z.mean())) < 0.1
+    assert 0.8 < float(np.sqrt(np.mean(z**2))) < 1.25
+    # every actuation the ledger holds for this run is a stored frame, and only those
+    with ShutterLedger(tmp_path / "ledger.sqlite") as ledger:
+        with RunStore.open(outcome.run, readonly=True) as store:
+            run_id = store.meta["run_id"]
+        assert outcome.actuations_run == len(ledger.run_actuations(run_id)) == len(captures)
+        assert ledger.body("SIM-0001").actuations == len(captures)
+
+
+def test_the_run_folder_holds_what_a_resume_needs(tmp_path: Path) -> None:
+    outcome = start(tmp_path)
+    run = outcome.run
+    assert (run / "inputs" / "rig.toml").read_text() == (tmp_path / "rig.toml").read_text()
+    assert (run / "inputs" / "scene.toml").read_text() == (SCENES / "plastic.toml").read_text()
+    assert (run / "calibration" / "calibration.toml").exists()
+    with RunStore.open(run, readonly=True) as store:
+        assert store.scene_text == (SCENES / "plastic.toml").read_text()
+        assert "true (simulator)" in (store.calibration_text or "")
+
+
+def test_an_over_budget_run_is_refused_with_the_numbers(tmp_path: Path) -> None:
+    with pytest.raises(BudgetError) as err:
+        start(tmp_path, budget=3)
+    message = str(err.value)
+    assert "6" in message
+    assert "3" in message
+    assert not (tmp_path / "run").exists()  # nothing half-made is left
+
+
+@pytest.mark.parametrize("policy", ["coarsen", "priority"])
+def test_each_budget_policy_keeps_within_the_budget(tmp_path: Path, policy: str) -> None:
+    outcome = start(tmp_path, budget=4, over_budget=policy)
+    assert outcome.status == "complete"
+    assert outcome.actuations_run <= 4
+    assert outcome.poses_done == outcome.poses_total <= 4
+
+
+def test_a_servo_hardware_error_stops_the_run_cleanly_naming_the_joint(tmp_path: Path) -> None:
+    rig = rig_file(tmp_path, servo_faults='[{ kind = "hardware", servo = 4, after = 3 }]')
+    with pytest.raises(ServoHardwareError, match=r"servo 4 \(joint camera_pitch\)"):
+        start(tmp_path, rig=rig)
+    with RunStore.open(tmp_path / "run", readonly=True) as store:
+        assert store.status == "failed"
+        assert store.integrity_check(verify_files=True) == []
+        done = store.summary().done
+        assert 0 < done < 6
+    # a resume (a fresh emulator: the fault is the rig file's, so allow it this time)
+    outcome = acquire.resume(tmp_path / "run", ledger=tmp_path / "ledger.sqlite")
+    assert outcome.poses_done == 6
+
+
+def test_transient_bus_faults_are_retried_and_the_run_completes(tmp_path: Path) -> None:
+    faults = '[{ kind = "drop", probability = 0.05, count = 20 }, { kind = "garbage", count = 20 }]'
+    outcome = start(tmp_path, rig=rig_file(tmp_path, servo_faults=faults))
+    assert outcome.status == "complete"
+    assert outcome.poses_done == 6
+
+
+def test_a_frame_that_never_arrives_still_counts_and_the_pose_is_retried(tmp_path: Path) -> None:
+    rig = rig_file(tmp_path, camera_faults='[{ kind = "no_file", after = 2 }]')
+    outcome = start(tmp_path, rig=rig)
+    assert outcome.poses_failed == 1
+    assert outcome.status == "interrupted"  # a failed pose is left for a resume
+    assert outcome.actuations_run == outcome.captures_stored + 1  # the lost frame is counted
+    again = acquire.resume(outcome.run, ledger=tmp_path / "ledger.sqlite")
+    assert again.status == "complete"
+    assert again.poses_done == 6
+    assert again.actuations_run == again.captures_stored + 1
+
+
+def test_a_truncated_file_fails_its_pose_with_the_reason(tmp_path: Path) -> None:
+    rig = rig_file(tmp_path, camera_faults='[{ kind = "corrupt_file", after = 1 }]')
+    outcome = start(tmp_path, rig=rig)
+    assert outcome.poses_failed == 1
+    with RunStore.open(outcome.run, readonly=True) as store:
+        failed = [p for p in store.poses() if p.status == "failed"]
+        assert len(failed) == 1
+        assert "pose-00001-0.dng" in (failed[0].reason or "")
+
+
+def _acquire_cli(args: list[str], env: dict[str, str]) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "gonio.cli", "acquire", *args, "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=REPO,
+    )
+
+
+def test_resuming_a_complete_run_does_nothing_and_says_so(tmp_path: Path) -> None:
+    first = start(tmp_path)
+    again = acquire.resume(first.run, ledger=tmp_path / "ledger.sqlite")
+    assert again.status == "complete"
+    assert again.actuations_run == first.actuations_run
+    assert "already complete" in again.notes[0]
+
+
+def test_resume_after_sigkill_never_loses_repeats_or_respends(tmp_path: Path) -> None:
+    rig = rig_file(tmp_path, time_scale=20.0)
+    plan = REPO / "configs" / "plans" / "quick.toml"  # 35 poses: long enough to be cut short
+    run = tmp_path / "run"
+    ledger = tmp_path / "ledger.sqlite"
+    env = {**os.environ, "GONIO_LEDGER": str(ledger)}
+    rng = random.Random(5)
+    args = [
+        "--rig",
+        str(rig),
+        "--plan",
+        str(plan),
+        "--scene",
+        str(SCENES / "plastic.toml"),
+        "--out",
+        str(run),
+    ]
+    for attempt in range(3):
+        proc = _acquire_cli(args if attempt == 0 else ["--resume", str(run)], env)
+        time.sleep(rng.uniform(1.0, 3.0))
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=60)
+        if not run.exists():  # killed before the store existed: start again
+            continue
+        with RunStore.open(run, readonly=True) as store:
+            assert store.integrity_check(verify_files=True) == []
+    proc = _acquire_cli(["--resume", str(run)], env) if run.exists() else _acquire_cli(args, env)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    result = json.loads(stdout)
+    assert result["poses_done"] == result["poses_total"] == 35
+    with RunStore.open(run, readonly=True) as store:
+        assert store.integrity_check(verify_files=True) == []
+        captures = store.captures()
+        run_id = store.meta["run_id"]
+        poses = {c.pose for c in captures}
+        assert poses == set(range(35))  # no pose lost, none stored twice
+        assert len(captures) == 3 * 35  # the plan's three frames per pose, each stored once
+    # no actuation spent twice on the same frame of the same pose: every frame was shot
+    # once, or again only after an attempt whose file never arrived (killed mid-pose)
+    with ShutterLedger(ledger) as book:
+        spent = book.run_actuations(run_id)
+    per_frame: dict[tuple[int, int], list[bool]] = {}
+    for a in spent:
+        per_frame.setdefault((a.pose, a.frame), []).append(a.arrived)
+    for key, arrivals in per_frame.items():
+        assert arrivals.count(True) == 1, key  # shot again only if the earlier file never came
+        assert arrivals[-1], key
+    rows = [(p, f, len(v)) for (p, f), v in per_frame.items()]
+    assert result["actuations_run"] == sum(count for _, _, count in rows)
