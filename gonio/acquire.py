@@ -90,8 +90,9 @@ __all__ = [
     "start",
 ]
 
-#: Patch grid over the sample square (patches along x and y).
-DEFAULT_PATCHES = 16
+#: Default patch side, metres: small enough that a glossy lobe's curvature across a
+#: patch stays below the patch's noise (a patch's value is the mean of f over its pixels).
+PATCH_M = 0.002
 #: Extra seconds a move may take beyond its planned time before it counts as stuck.
 SETTLE_MARGIN_S = 10.0
 
@@ -137,6 +138,8 @@ class RunOutcome:
     wall_s: float
     calibration: str
     notes: tuple[str, ...] = ()
+    timings: dict[str, float] = field(default_factory=dict)
+    poses_measured: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -152,6 +155,8 @@ class RunOutcome:
             "wall_s": self.wall_s,
             "calibration": self.calibration,
             "notes": list(self.notes),
+            "timings_s": dict(self.timings),
+            "poses_measured": self.poses_measured,
         }
 
 
@@ -197,6 +202,14 @@ class _Context:
     vias: dict[int, list[list[float]]]
     budget: int | None
     notes: list[str] = field(default_factory=list)
+    #: Wall-clock seconds spent per stage (move, capture, radiometry, commit), and the
+    #: moves' planned seconds in emulator time scaled to the wall clock ("planned_move").
+    timings: dict[str, float] = field(
+        default_factory=lambda: dict.fromkeys(
+            ("move", "capture", "radiometry", "commit", "planned_move"), 0.0
+        )
+    )
+    poses_measured: int = 0
 
 
 # ------------------------------------------------------------------------ starting a run
@@ -237,7 +250,7 @@ def start(
     budget: int | None = None,
     over_budget: str = "refuse",
     prior: str | None = None,
-    patches: int = DEFAULT_PATCHES,
+    patches: int | None = None,
     sample_size_mm: float | None = None,
     consumers: Sequence[Consumer] = (),
     say: Callable[[str], None] = lambda _m: None,
@@ -275,6 +288,8 @@ def start(
             raise ConfigError("--calib: a real rig needs a calibration file (gonio calib)")
         _copy_calibration(calibration, stage / "calibration")
         size_m = _sample_size(sample_size_mm, devices)
+        if patches is None:
+            patches = max(1, min(256, round(size_m / PATCH_M)))
         camera_cfg = rig.config.camera
         the_ledger = ShutterLedger(ledger_path(ledger))
         the_ledger.ensure_body(camera_cfg.serial, camera_cfg.rated_life, camera_cfg.shutter)
@@ -621,9 +636,11 @@ def _pose(ctx: _Context, index: int) -> BRDFSamples | None:
     record = store.pose(index)
     bracket = ctx.brackets[index]
     goals = {name: float(record.joints[name]) for name in rig.joint_names}
+    clock = time.perf_counter()
     for via in ctx.vias.get(index, []):
         _move(ctx, dict(zip(rig.joint_names, via, strict=True)))
     state = _move(ctx, goals)
+    clock = _lap(ctx, "move", clock)
     frames_dir = ctx.folder / "frames"
     frames_dir.mkdir(exist_ok=True)
     earlier = {a.frame: a for a in ctx.ledger.pose_actuations(ctx.run_id, index) if a.arrived}
@@ -667,6 +684,7 @@ def _pose(ctx: _Context, index: int) -> BRDFSamples | None:
                 actuation_id=trigger.actuation_id,
             )
         )
+    clock = _lap(ctx, "capture", clock)
     try:
         radiance = radiometry.radiance_from_captures(infos, ctx.calibration)
         q = {name: st.position for name, st in state.items()}
@@ -685,8 +703,17 @@ def _pose(ctx: _Context, index: int) -> BRDFSamples | None:
         store.mark_failed(index, str(exc))
         return None
     samples = patches.samples
+    clock = _lap(ctx, "radiometry", clock)
     store.commit_pose(index, captures, samples)
+    _lap(ctx, "commit", clock)
+    ctx.poses_measured += 1
     return samples
+
+
+def _lap(ctx: _Context, stage: str, since: float) -> float:
+    now = time.perf_counter()
+    ctx.timings[stage] += now - since
+    return now
 
 
 @dataclass(frozen=True)
@@ -706,6 +733,7 @@ def _move(ctx: _Context, goals: dict[str, float]) -> Any:
     planned = float(rig.move_time(q0, q1))
     bus.move(goals)
     scale = float(getattr(rig.config.servos, "time_scale", 1.0))  # the emulator runs faster
+    ctx.timings["planned_move"] += planned / scale
     timeout = planned / scale * 2.0 + SETTLE_MARGIN_S
     return bus.wait_settled(timeout_s=timeout)
 
@@ -747,4 +775,6 @@ def _outcome(ctx: _Context, status: str, wall_s: float) -> RunOutcome:
         wall_s=wall_s,
         calibration=ctx.calibration.source or str(ctx.folder / "calibration"),
         notes=tuple(ctx.notes),
+        timings=dict(ctx.timings),
+        poses_measured=ctx.poses_measured,
     )

@@ -832,7 +832,10 @@ def acquire_command(
             "'MODEL:name=value,...'; without one, the plan's fixed frames."
         ),
     ] = None,
-    patches: Annotated[int, typer.Option(min=1, max=256, help="Patch grid per side.")] = 16,
+    patches: Annotated[
+        int | None,
+        typer.Option(min=1, max=256, help="Patches per side of the sample (default: 2 mm each)."),
+    ] = None,
     sample_mm: Annotated[
         float | None, typer.Option(help="Sample size (mm); a simulated scene knows its own.")
     ] = None,
@@ -955,6 +958,45 @@ def demo(
         f"ledger {the_ledger}"
     )
     out.print(f"export them: gonio export {run_dir} --format csv --out {scene.stem}.csv")
+
+
+@bench_app.command("acquire")
+def bench_acquire_command(
+    rig: Annotated[Path, typer.Option(help="Simulated rig.")] = Path("configs/rigs/sim.toml"),
+    plan: Annotated[Path, typer.Option(help="Plan.")] = Path("configs/plans/quick.toml"),
+    scene: Annotated[Path, typer.Option(help="Scene.")] = Path("configs/scenes/gold.toml"),
+    as_json: JsonFlag = False,
+) -> None:
+    """Wall time per pose on the simulated rig, by stage, and actuations per BRDF sample."""
+    from gonio.bench_acquire import STAGES, bench_acquire
+
+    with err.status("measuring a simulated run"):
+        result = bench_acquire(rig, plan, scene)
+    if as_json:
+        _emit(result.as_dict())
+        return
+    table = Table(
+        title=f"Simulated acquisition: {result.poses} poses of {Path(result.scene).stem}, "
+        f"{result.wall_s:.1f} s wall"
+    )
+    table.add_column("stage")
+    table.add_column("s per pose", justify="right")
+    table.add_column("share", justify="right")
+    table.add_column("baseline", justify="left")
+    table.add_column("ratio", justify="right")
+    total = sum(result.per_pose_s.values())
+    for stage in STAGES:
+        seconds = result.per_pose_s[stage]
+        baseline = ratio = ""
+        if stage == "move":
+            baseline = f"servo profile {result.planned_move_per_pose_s:.3f} s"
+            ratio = f"{result.move_ratio:.2f}"
+        table.add_row(stage, f"{seconds:.3f}", f"{seconds / total:.0%}", baseline, ratio)
+    out.print(table)
+    out.print(
+        f"{result.actuations} shutter actuations for {result.samples:,} BRDF samples: "
+        f"{result.actuations_per_sample:.4f} actuations per sample"
+    )
 
 
 def _version(value: bool) -> None:

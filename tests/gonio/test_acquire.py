@@ -15,10 +15,12 @@ import numpy as np
 import pytest
 
 from gonio import acquire
-from gonio.capture import ShutterLedger
+from gonio.capture import Bracket, ExposurePlanner, Prior, ShutterLedger, sample_points
 from gonio.errors import BudgetError, ServoHardwareError
+from gonio.plan import build_plan, load_plan
+from gonio.rig import Rig
 from gonio.store import RunStore
-from sim.scene import load_scene
+from sim.scene import load_scene, true_calibration
 
 REPO = Path(__file__).resolve().parents[2]
 SCENES = REPO / "configs" / "scenes"
@@ -244,3 +246,80 @@ def test_resume_after_sigkill_never_loses_repeats_or_respends(tmp_path: Path) ->
         assert arrivals[-1], key
     rows = [(p, f, len(v)) for (p, f), v in per_frame.items()]
     assert result["actuations_run"] == sum(count for _, _, count in rows)
+
+
+def test_the_exposure_planner_uses_one_frame_on_matte_and_more_only_near_the_gold_peak(
+    tmp_path: Path,
+) -> None:
+    rig = Rig.from_toml(SIM_RIG)
+    plan = build_plan(rig, load_plan(REPO / "configs" / "plans" / "quick.toml"), bound=False)
+
+    def brackets(name: str) -> tuple[Bracket, ...]:
+        scene = load_scene(SCENES / f"{name}.toml")
+        calibration = true_calibration(scene, rig.config.arms.light.distance, tmp_path / name)
+        planner = ExposurePlanner(calibration.sensor, iso=100)
+        prior = Prior(scene.model_name, dict(scene.params), dict(scene.options))
+        return planner.for_plan(plan, prior, calibration, sample_points(scene.sample_size_m))
+
+    assert {b.frames for b in brackets("matte")} == {1}
+    gold = brackets("gold")
+    mirror = plan.wi * np.array([-1.0, -1.0, 1.0])
+    from_mirror = np.degrees(np.arccos(np.clip(np.sum(mirror * plan.wo, axis=1), -1.0, 1.0)))
+    frames = np.array([b.frames for b in gold])
+    assert frames.max() > 1
+    assert from_mirror[frames > 1].max() < 45.0  # extra frames only around the lobe
+    assert np.all(frames[from_mirror > 60.0] == 1)
+
+
+def _gonio(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "gonio.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        cwd=REPO,
+        env=env,
+    )
+
+
+def test_bench_acquire_splits_the_time_per_pose_by_stage(tmp_path: Path) -> None:
+    run = _gonio(
+        "bench",
+        "acquire",
+        "--json",
+        "--rig",
+        str(rig_file(tmp_path)),
+        "--plan",
+        str(plan_file(tmp_path)),
+        "--scene",
+        str(SCENES / "plastic.toml"),
+    )
+    assert run.returncode == 0, run.stderr
+    payload = json.loads(run.stdout)
+    assert payload["poses"] == 6
+    stages = payload["per_pose_s"]
+    assert set(stages) == {"move", "capture", "radiometry", "commit"}
+    assert all(v > 0 for v in stages.values())
+    assert sum(stages.values()) * payload["poses"] <= payload["wall_s"]
+    assert payload["actuations_per_sample"] == pytest.approx(
+        payload["actuations"] / payload["samples"]
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (("--plan", "x.toml", "--out", "r"), "needs --rig"),
+        (("--rig", "a", "--plan", "b", "--out", "c", "--over-budget", "maybe"), "--over-budget"),
+        (("--resume", "r", "--rig", "a"), "--resume takes the run's own"),
+        (("--resume", "no-such-run"), "no-such-run"),
+    ],
+)
+def test_bad_acquire_arguments_are_one_line_and_exit_2(
+    tmp_path: Path, args: tuple[str, ...], expected: str
+) -> None:
+    run = _gonio("acquire", *args, env={**os.environ, "GONIO_LEDGER": str(tmp_path / "l.sqlite")})
+    assert run.returncode == 2
+    assert expected in run.stderr
+    assert run.stderr.count("\n") == 1

@@ -18,7 +18,7 @@ SHIPPED = ("gold", "plastic", "mirror", "retro", "matte")
 def test_shipped_scenes_load_with_their_ground_truth(name: str) -> None:
     scene = load_scene(SCENES / f"{name}.toml")
     assert scene.name == name
-    assert scene.sample_size_m == pytest.approx(0.030)
+    assert scene.sample_size_m == pytest.approx(0.080 if name == "gold" else 0.030)
     assert len(scene.intensity) == scene.channels
 
 
@@ -51,7 +51,7 @@ def edited(old: str, new: str) -> str:
 @pytest.mark.parametrize(
     ("old", "new", "expected"),
     [
-        ("size_mm = 30.0", "size_mm = -1.0", "sample.size_mm: "),
+        ("size_mm = 80.0", "size_mm = -1.0", "sample.size_mm: "),
         ('model = "ggx"', 'model = "gxx"', "sample.brdf: "),
         ('fresnel = "conductor"', 'fresnel = "metal"', "sample.brdf: "),
         ("alpha = 0.2", "alpha = 0.2\nbeta = 1.0", "sample.brdf: "),

@@ -108,9 +108,9 @@ def test_brdf_samples_from_a_bracket_are_the_scene_brdf_within_their_sigma(
         centre,
         rig.forward(q).light_pos,
         scene.sample_size_m,
-        # small patches: a patch's value is the mean of f over its pixels, which departs from
-        # f at the patch's mean directions by the lobe's curvature times the patch's size^2
-        (20, 20),
+        # small patches (1.5 mm): a patch's value is the mean of f over its pixels, which
+        # departs from f at the patch's mean directions by the lobe's curvature times size^2
+        (round(scene.sample_size_m / 0.0015),) * 2,
         pose=7,
     )
     samples = patches.samples
