@@ -92,7 +92,7 @@ __all__ = [
 
 #: Default patch side, metres: small enough that a glossy lobe's curvature across a
 #: patch stays below the patch's noise (a patch's value is the mean of f over its pixels).
-PATCH_M = 0.002
+PATCH_M = 0.0015
 #: Extra seconds a move may take beyond its planned time before it counts as stuck.
 SETTLE_MARGIN_S = 10.0
 

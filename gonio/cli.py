@@ -834,7 +834,7 @@ def acquire_command(
     ] = None,
     patches: Annotated[
         int | None,
-        typer.Option(min=1, max=256, help="Patches per side of the sample (default: 2 mm each)."),
+        typer.Option(min=1, max=256, help="Patches per side of the sample (default: 1.5 mm each)."),
     ] = None,
     sample_mm: Annotated[
         float | None, typer.Option(help="Sample size (mm); a simulated scene knows its own.")

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.cli import gonio
 
 from gonio import acquire
 from gonio.capture import Bracket, ExposurePlanner, Prior, ShutterLedger, sample_points
@@ -271,20 +272,8 @@ def test_the_exposure_planner_uses_one_frame_on_matte_and_more_only_near_the_gol
     assert np.all(frames[from_mirror > 60.0] == 1)
 
 
-def _gonio(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "gonio.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-        cwd=REPO,
-        env=env,
-    )
-
-
 def test_bench_acquire_splits_the_time_per_pose_by_stage(tmp_path: Path) -> None:
-    run = _gonio(
+    run = gonio(
         "bench",
         "acquire",
         "--json",
@@ -319,7 +308,7 @@ def test_bench_acquire_splits_the_time_per_pose_by_stage(tmp_path: Path) -> None
 def test_bad_acquire_arguments_are_one_line_and_exit_2(
     tmp_path: Path, args: tuple[str, ...], expected: str
 ) -> None:
-    run = _gonio("acquire", *args, env={**os.environ, "GONIO_LEDGER": str(tmp_path / "l.sqlite")})
+    run = gonio("acquire", *args, env={**os.environ, "GONIO_LEDGER": str(tmp_path / "l.sqlite")})
     assert run.returncode == 2
     assert expected in run.stderr
     assert run.stderr.count("\n") == 1

@@ -3,33 +3,20 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from support.cli import REPO, gonio
 
 from gonio import radiometry
 from gonio.bench_raw import BLACK, WHITE, bench_raw, synthetic_frame
 from gonio.dng import write_dng
 
-REPO = Path(__file__).resolve().parents[2]
-
-
-def gonio(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "gonio.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-        cwd=REPO,  # the render row reads the shipped scene and rig from configs/
-    )
-
 
 def test_bench_raw_json_times_decode_and_the_bracket_against_bare_reads():
-    run = gonio("bench", "raw", "--width", "64", "--height", "48", "--repeat", "1", "--json")
+    run = gonio(
+        "bench", "raw", "--width", "64", "--height", "48", "--repeat", "1", "--json", cwd=REPO
+    )
     assert run.returncode == 0, run.stderr
     payload = json.loads(run.stdout)
     assert payload["benchmark"] == "raw"
@@ -60,7 +47,7 @@ def test_bench_raw_json_times_decode_and_the_bracket_against_bare_reads():
 
 
 def test_bench_raw_prints_a_table_and_refuses_odd_sizes_in_one_line():
-    run = gonio("bench", "raw", "--width", "64", "--height", "48", "--repeat", "1")
+    run = gonio("bench", "raw", "--width", "64", "--height", "48", "--repeat", "1", cwd=REPO)
     assert run.returncode == 0, run.stderr
     assert "bare read" in run.stdout
     assert "simulated camera render" in run.stdout

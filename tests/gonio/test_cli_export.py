@@ -3,27 +3,16 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support.cli import gonio
 
 from gonio.samples import BRDFSamples, read_csv
 from gonio.store import CaptureRecord, PoseRecord, RunStore, import_merl
 
 SCALE = np.array([1.0, 1.15, 1.66]) / 1500.0
-
-
-def gonio(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "gonio.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
 
 
 def pose_samples(index: int) -> BRDFSamples:

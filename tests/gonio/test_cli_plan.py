@@ -5,25 +5,14 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support.cli import gonio
 from support.rig_check import PLANS, SIM_RIG, read_rig, sample_directions, within_limits
 
 QUICK = PLANS / "quick.toml"
-
-
-def gonio(*args: str | Path, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "gonio.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-        cwd=cwd,
-    )
 
 
 def one_line_error(run: subprocess.CompletedProcess[str]) -> str:
