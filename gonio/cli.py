@@ -5,10 +5,10 @@ JSON object on stdout (progress, if any, goes to stderr). A
 :class:`~gonio.errors.GonioError` becomes one line on stderr and exit code 2;
 any other exception is a bug and keeps its traceback.
 
-Commands grow with the issues that build them: ``demo``, ``models`` and
-``bench brdf`` exist now; ``plan``, ``acquire``, ``fit``, ``export``,
-``report``, ``calib`` and ``shutter`` arrive with the planner, acquisition,
-fitter and calibration.
+Commands: ``demo``, ``models``, ``plan``, ``acquire``, ``export``,
+``shutter``, ``fit``, ``report`` and ``bench brdf|bus|plan|raw|acquire|fit``;
+``calib`` arrives with calibration.  Each command imports what it needs inside
+its function, so ``gonio --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -958,6 +958,205 @@ def demo(
         f"ledger {the_ledger}"
     )
     out.print(f"export them: gonio export {run_dir} --format csv --out {scene.stem}.csv")
+
+
+@app.command("fit")
+def fit_command(
+    source: Annotated[
+        Path, typer.Argument(help="A run folder, an interchange .csv or a MERL .binary file.")
+    ],
+    model: Annotated[
+        str | None, typer.Option(help="BRDF model, e.g. ggx or lambert+ggx (see gonio models).")
+    ] = None,
+    fresnel: Annotated[
+        str | None,
+        typer.Option(help="Fresnel term of microfacet models: schlick, conductor or dielectric."),
+    ] = None,
+    objective: Annotated[
+        str, typer.Option(help="auto (wls with sigma, else log), wls, log or relative.")
+    ] = "auto",
+    algorithm: Annotated[
+        str | None,
+        typer.Option(
+            help="nlopt method: LD_LBFGS (default), LD_SLSQP, LN_BOBYQA, GN_DIRECT_L, "
+            "GN_CRS2_LM or G_MLSL_LDS."
+        ),
+    ] = None,
+    compare: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated models to fit and rank by BIC (with --model too)."),
+    ] = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Fit an analytic BRDF to measured samples; --compare ranks several models by BIC."""
+    from gonio import fit as fitting
+    from gonio.samples import BRDFSamples
+
+    names = [model] if model else []
+    names += [n.strip() for n in (compare or "").split(",") if n.strip()]
+    names = list(dict.fromkeys(names))
+    if not names:
+        raise GonioError(
+            "name a model with --model NAME, or several with --compare a,b,c; see gonio models"
+        )
+    built = []
+    for name in names:
+        parts = [p.strip() for p in name.split("+")]
+        takes_fresnel = any("fresnel" in brdf.MODELS[p].options for p in parts if p in brdf.MODELS)
+        use = fresnel is not None and (takes_fresnel or len(names) == 1)
+        built.append(brdf.get(name, **({"fresnel": fresnel} if use else {})))
+    kinds = "expected a run folder, an interchange .csv or a MERL .binary file"
+    if source.is_dir():
+        from gonio.store import RunStore
+
+        with RunStore.open(source, readonly=True) as store:
+            samples = store.samples()
+    elif not source.exists():
+        raise GonioError(f"{source}: no such file or folder; {kinds}")
+    elif source.suffix.lower() == ".binary":
+        from gonio.store import import_merl
+
+        samples = import_merl(source)
+    elif source.suffix.lower() == ".csv":
+        samples = BRDFSamples.read_csv(source)
+    else:
+        raise GonioError(f"{source}: not a kind of source gonio reads; {kinds}")
+    options: dict[str, Any] = {"objective": objective}
+    if algorithm is not None:
+        options["algorithm"] = algorithm
+    with err.status(f"fitting {len(samples):,} samples"):
+        if len(built) == 1 and not compare:
+            result = fitting.fit(samples, built[0], **options)
+            ranking = None
+        else:
+            ranking = fitting.compare(samples, built, **options)
+            result = ranking.best
+
+    def values(x: Any) -> str:
+        return ", ".join(f"{v:.6g}" for v in (x if isinstance(x, tuple) else (x,)))
+
+    if as_json:
+        payload = ranking.as_dict() if ranking is not None else result.as_dict()
+        _emit({"source": str(source), **payload})
+        return
+    if ranking is not None:
+        table = Table(title=f"{len(samples):,} samples from {source}: models ranked by BIC")
+        for col in ("rank", "model", "free", ranking.objective, "rmse 1/sr", "BIC", "delta BIC"):
+            table.add_column(col, justify="left" if col == "model" else "right")
+        table.add_column("rank by error", justify="right")
+        for e in ranking.entries:
+            r = e.result
+            table.add_row(
+                str(e.rank),
+                r.model,
+                str(r.n_params),
+                f"{r.errors['objective']:.4g}",
+                f"{r.errors['rmse']:.4g}",
+                f"{r.bic:.6g}",
+                f"{e.delta_bic:.1f}",
+                str(e.rank_by_error),
+            )
+        out.print(table)
+        out.print("delta BIC above about 10 is decisive; the best model's parameters follow")
+    table = Table(title=f"{result.model} fitted to {result.n_samples:,} samples ({source})")
+    table.add_column("parameter")
+    table.add_column(
+        "value" + (f" ({', '.join(result.channels)})" if result.n_channels > 1 else "")
+    )
+    table.add_column("1-sigma uncertainty")
+    for name, value in result.params.items():
+        table.add_row(name, values(value), values(result.uncertainty[name]))
+    out.print(table)
+    errors = ", ".join(f"{k} {v:.4g}" for k, v in result.errors.items())
+    out.print(f"objective {result.objective}: {errors}", markup=False, highlight=False)
+    out.print(
+        f"{result.evaluations:,} model evaluations in {result.wall_s:.2f} s with "
+        f"{result.algorithm} ({result.status}); BIC {result.bic:.6g}",
+        markup=False,
+        highlight=False,
+    )
+
+
+@bench_app.command("fit")
+def bench_fit_command(
+    n: Annotated[int, typer.Option(min=1000, help="Samples per simulated case.")] = 100_000,
+    repeat: Annotated[int, typer.Option(min=1, help="Runs per method and case; best kept.")] = 1,
+    methods: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated algorithms and peers (scipy-fd, scipy-jac); all."),
+    ] = None,
+    cases: Annotated[
+        str | None, typer.Option(help="Comma-separated case labels (default: all).")
+    ] = None,
+    png: Annotated[
+        Path | None, typer.Option(help="Draw parameter error against time into this PNG.")
+    ] = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Error against run time of every fitting algorithm and of scipy's least_squares."""
+    from gonio import bench_fit as study
+
+    chosen_methods = [m.strip() for m in methods.split(",")] if methods else None
+    chosen_cases = [c.strip() for c in cases.split(",")] if cases else None
+    with err.status("benchmarking the fitter") as status:
+        result = study.bench_fit(
+            n, repeat, chosen_methods, chosen_cases, progress=lambda m: status.update(m)
+        )
+    if png is not None:
+        study.write_curves_png(result, png)
+    if as_json:
+        payload = result.as_dict()
+        if png is not None:
+            payload["png"] = str(png)
+        _emit(payload)
+        return
+
+    def secs(x: float) -> str:
+        return f"{x:.3f}" if math.isfinite(x) else "-"
+
+    table = Table(title=f"Fitting {n:,} noiseless samples: error against run time")
+    for col in ("method", "case", "param err", "BRDF err", "s to 1e-3", "s to 1e-6"):
+        table.add_column(col, justify="left" if col in ("method", "case") else "right")
+    table.add_column("evaluations", justify="right")
+    table.add_column("wall s", justify="right")
+    for r in result.runs:
+        table.add_row(
+            f"[bold]{r.method}[/]" if r.method == result.default else r.method,
+            r.case,
+            f"{r.final_param_error:.1e}",
+            f"{r.final_brdf_error:.1e}",
+            secs(r.time_to(1e-3)),
+            secs(r.time_to(1e-6)),
+            f"{r.evaluations:,}",
+            f"{r.wall_s:.3f}",
+        )
+    out.print(table)
+    ratios = Table(title=f"Time to 1e-6 of each scipy peer over the default ({result.default})")
+    for col in ("case", "default s", "scipy-fd s", "ratio (target >= 2)"):
+        ratios.add_column(col, justify="left" if col == "case" else "right")
+    ratios.add_column("scipy-jac s", justify="right")
+    ratios.add_column("ratio (target >= 1)", justify="right")
+    for case in result.cases():
+        mine = result.run(result.default, case)
+        cells = [case, secs(mine.time_to(1e-6)) if mine else "-"]
+        for peer, target in (("scipy-fd", 2.0), ("scipy-jac", 1.0)):
+            theirs = result.run(peer, case)
+            ratio = result.ratio(peer, case)
+            shown = f"{ratio:.1f}" if math.isfinite(ratio) else "-"
+            if math.isfinite(ratio) and ratio < target:
+                shown = f"[bold red]{shown}[/]"
+            cells += [secs(theirs.time_to(1e-6)) if theirs else "-", shown]
+        ratios.add_row(*cells)
+    out.print(ratios)
+    single = result.single_lobe()
+    if single is not None:
+        out.print(
+            f"single-lobe cases, {result.default}: time to 1e-6 at most {secs(single[0])} s, "
+            f"whole fit at most {secs(single[1])} s (target < 0.5 s)"
+        )
+    out.print("'-': never reached; error = the incumbent's (lowest objective so far)")
+    if png is not None:
+        out.print(f"curves: {png}")
 
 
 @bench_app.command("acquire")

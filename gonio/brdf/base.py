@@ -34,6 +34,20 @@ Decisions
 * Parameters are validated on every call (a handful of scalars): unknown names,
   missing names, wrong per-channel lengths, non-finite values and values outside
   a parameter's bounds are :class:`~gonio.errors.ModelError`.
+* Gradients: ``model.eval_grad(wi, wo, params) -> (value, grads)`` gives, for
+  every parameter present in ``params``, ``grads[name][:, c]`` = d f_c / d p_c,
+  where p_c is the parameter's value in channel c (a shared parameter has one
+  value for all channels). A per-channel parameter's value in channel c changes
+  only channel c, so this (N, C) array is the whole Jacobian block. Each model
+  writes its derivatives next to its formula (``_value_grad``), mostly as
+  logarithmic derivatives, which stay bounded where the value itself is huge
+  (a mirror lobe) or underflows (far from it). A model without them falls back
+  to :meth:`Model._fd_grad`, a documented central difference.
+* A fitter evaluates the same pairs hundreds of times, so :meth:`Model.eval_resolved`
+  and :meth:`Model.eval_grad_resolved` take a :class:`Pair` and parameters
+  already resolved, and return channel-major arrays; ``Pair`` also caches the
+  logarithms the power lobes need (``exp(n log c)`` with the log computed once
+  is several times faster than ``c ** n`` for the sharp lobes a fit explores).
 """
 
 from __future__ import annotations
@@ -51,12 +65,15 @@ from gonio.errors import ModelError
 
 __all__ = [
     "COS_FLOOR",
+    "LOG_ZERO",
+    "Grads",
     "Lobe",
     "Model",
     "Pair",
     "ParamSpec",
     "Params",
     "Sum",
+    "power_lobe",
 ]
 
 COS_FLOOR = 1e-100
@@ -64,6 +81,14 @@ COS_FLOOR = 1e-100
 Scale = Literal["linear", "log"]
 ParamValue = float | Sequence[float] | np.ndarray
 Params = Mapping[str, ParamValue]
+#: Parameter name -> d f / d p, channel-major, shape (C, N) or (1, N) (the same for all channels).
+Grads = dict[str, np.ndarray]
+
+#: exp(v) for v at or below this is taken as 0 (it is below 1e-307).
+_EXP_MIN = -708.0
+#: Stands for log(0): finite, so 0 * LOG_ZERO is 0 rather than NaN, and n * LOG_ZERO
+#: stays finite (about -1e298 at the smallest exponent) and far below _EXP_MIN.
+LOG_ZERO = -1e300
 
 
 @dataclass(frozen=True)
@@ -259,6 +284,57 @@ class Pair:
         """w_i . h = w_o . h = |w_i + w_o| / 2 for unit w_i, w_o, in [COS_FLOOR, 1]."""
         return np.clip(0.5 * np.sqrt(self.h[3]), COS_FLOOR, 1.0)
 
+    # cached for fitters (computed once per set of pairs) ----------------------
+    @cached_property
+    def log_cos_alpha(self) -> np.ndarray:
+        """log cos alpha (see :attr:`cos_alpha`), :data:`LOG_ZERO` where cos alpha = 0."""
+        return _log_or_zero(self.cos_alpha)
+
+    @cached_property
+    def log_dot_io(self) -> np.ndarray:
+        """log max(0, w_i . w_o), :data:`LOG_ZERO` where w_i . w_o <= 0."""
+        return _log_or_zero(np.clip(self.dot_io, 0.0, 1.0))
+
+    @cached_property
+    def log_cos2_h(self) -> np.ndarray:
+        """log cos^2 theta_h (finite: cos^2 theta_h >= COS_FLOOR)."""
+        return np.log(self.cos2_h)
+
+    @cached_property
+    def ci2(self) -> np.ndarray:
+        """cos^2 theta_i."""
+        return self.ci * self.ci
+
+    @cached_property
+    def co2(self) -> np.ndarray:
+        """cos^2 theta_o."""
+        return self.co * self.co
+
+    @cached_property
+    def schlick_m5(self) -> np.ndarray:
+        """(1 - cos theta_d)^5, Schlick's angular factor."""
+        m = 1.0 - self.cos_d
+        m2 = m * m
+        return m2 * m2 * m
+
+
+def _log_or_zero(x: np.ndarray) -> np.ndarray:
+    out = np.full(x.shape, LOG_ZERO)
+    np.log(x, out=out, where=x > 0.0)
+    return out
+
+
+def power_lobe(log_base: np.ndarray, n: float) -> tuple[np.ndarray, np.ndarray]:
+    """base^n and its derivative d(base^n)/dn = base^n log(base), from log(base).
+
+    ``log_base`` holds :data:`LOG_ZERO` where base = 0; the result is exactly 0
+    wherever n log(base) <= -708 (base^n < 1e-307), with no underflow raised.
+    """
+    v = n * log_base
+    lobe = np.zeros_like(v)
+    np.exp(v, out=lobe, where=v > _EXP_MIN)
+    return lobe, lobe * log_base
+
 
 class Model:
     """An analytic BRDF. Subclasses set the class attributes and ``_eval``.
@@ -301,6 +377,54 @@ class Model:
         """
         p, c = self.resolve(params)
         return self._masked(Pair(wi, wo), p, c).T
+
+    def eval_grad(
+        self, wi: Any, wo: Any, params: Params
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """f_r and its derivative with respect to every parameter given.
+
+        Parameters
+        ----------
+        wi, wo, params:
+            As for :meth:`eval`.
+
+        Returns
+        -------
+        value : ndarray, shape (N, C)
+            f_r in 1/sr, as :meth:`eval` gives it (to rounding).
+        grads : dict of str to ndarray, shape (N, C)
+            For each parameter in ``params``: ``grads[name][:, c]`` is
+            d f_c / d p_c, in (1/sr) per unit of the parameter, where p_c is the
+            parameter's value in channel c (the one shared value for a shared
+            parameter). 0 wherever f is masked to 0. Read-only arrays.
+        """
+        p, c = self.resolve(params)
+        value, grads = self.eval_grad_resolved(Pair(wi, wo), p, c)
+        shape = (c, value.shape[1])
+        return value.T, {k: np.broadcast_to(g, shape).T for k, g in grads.items()}
+
+    def eval_resolved(self, pair: Pair, p: Mapping[str, Any], c: int) -> np.ndarray:
+        """f_r channel-major, shape (C, N), for a :class:`Pair` and resolved parameters.
+
+        The fast path for code that evaluates the same pairs many times (a
+        fitter): ``p, c = model.resolve(params)`` once per parameter vector, the
+        ``Pair`` once per data set.
+        """
+        return self._masked(pair, p, c)
+
+    def eval_grad_resolved(
+        self, pair: Pair, p: Mapping[str, Any], c: int
+    ) -> tuple[np.ndarray, Grads]:
+        """(value (C, N), grads) as :meth:`eval_grad` computes them, channel-major.
+
+        Each gradient has shape (C, N), or (1, N) when it is the same for every
+        channel; both are exactly 0 for masked pairs. Arrays may be read-only.
+        """
+        value, grads = self._value_grad(pair, p, c)
+        if not pair.all_valid:
+            value = value * pair.valid
+            grads = {k: g * pair.valid for k, g in grads.items()}
+        return value, grads
 
     def defaults(self) -> dict[str, float]:
         """Every non-optional parameter at its default value."""
@@ -407,6 +531,43 @@ class Model:
         """f_r for every pair (invalid ones hold harmless values), channel-major (C, N)."""
         raise NotImplementedError
 
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        """(f_r (C, N), d f_r / d p for every parameter in ``p``); unmasked.
+
+        Models override this with their analytic derivatives; the default is
+        :meth:`_fd_grad`.
+        """
+        return self._eval(pair, p, c), self._fd_grad(pair, p, c)
+
+    def _fd_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> Grads:
+        """Central finite differences, the fallback for a model without derivatives.
+
+        Each parameter x is stepped by h = 6e-6 max(|x|, 1e-3) (the cube root
+        of the double epsilon, relative, with a floor for values near 0) to
+        x + h and x - h, each clipped into the parameter's bounds, and
+        (f(x+) - f(x-)) / (x+ - x-) is returned. All channels of a per-channel
+        parameter are stepped at once (each changes only its own channel), so
+        the cost is two evaluations per parameter name. Accurate to about 1e-10
+        relative where f is smooth; at a kink (a clamp, a max) it is the mean
+        of the one-sided slopes.
+        """
+        specs = {s.name: s for s in self.param_spec}
+        grads: Grads = {}
+        for name, x in p.items():
+            spec = specs[name]
+            x_arr = np.asarray(x, dtype=np.float64)
+            h = 6e-6 * np.maximum(np.abs(x_arr), 1e-3)
+            hi = np.minimum(x_arr + h, spec.upper)
+            lo = np.maximum(x_arr - h, spec.lower)
+            up = dict(p)
+            down = dict(p)
+            up[name] = hi if spec.per_channel else float(hi)
+            down[name] = lo if spec.per_channel else float(lo)
+            diff = self._eval(pair, up, c) - self._eval(pair, down, c)
+            step = hi - lo
+            grads[name] = diff / (step[:, None] if spec.per_channel else float(step))
+        return grads
+
 
 def weighted(lobe: np.ndarray, weight: np.ndarray, offset: np.ndarray | None = None) -> np.ndarray:
     """offset + weight * lobe, channel-major (C, N), from (C,) weights and an (N,) lobe."""
@@ -486,6 +647,21 @@ class Sum(Model):
         for term, tp in parts:
             out += term._eval(pair, tp, c)
         return out
+
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        out: np.ndarray | None = None
+        grads: Grads = {}
+        for term, tp, route in zip(self.terms, p["__terms__"], self._routes, strict=True):
+            value, term_grads = term._value_grad(pair, tp, c)
+            if out is None:
+                out = np.array(value, copy=True) if value.shape[0] == c else np.repeat(value, c, 0)
+            else:
+                out += value
+            local_to_global = {local: g for g, local in route.items()}
+            for local, g in term_grads.items():
+                grads[local_to_global[local]] = g
+        assert out is not None  # a sum has at least one term
+        return out, grads
 
     def is_isotropic(self, params: Params) -> bool:
         return all(t.is_isotropic(local) for t, local in self.split(params))

@@ -1,4 +1,4 @@
-"""The ideal diffuse reflector: f_r = rho / pi."""
+"""The ideal diffuse reflector: f_r = rho / pi; d f_r / d rho = 1 / pi."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from gonio.brdf.base import Model, Pair, ParamSpec
+from gonio.brdf.base import Grads, Model, Pair, ParamSpec
 
 __all__ = ["Lambert"]
 
@@ -24,3 +24,6 @@ class Lambert(Model):
         out = np.empty((c, pair.n))
         out[:] = (p["rho"] / np.pi)[:, None]
         return out
+
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        return self._eval(pair, p, c), {"rho": np.broadcast_to(1.0 / np.pi, (1, pair.n))}

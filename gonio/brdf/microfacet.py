@@ -35,6 +35,19 @@ Decisions
   exp(-a^2) = 0 in double precision.
 * Beckmann's D divides by cos^4 theta_h; ``Pair.cos2_h`` is floored at 1e-100,
   where exp(-tan^2/alpha^2) is already 0, so the quotient never overflows.
+* Gradients (``_value_grad``) go through logarithmic derivatives with respect to
+  log alpha, each bounded where D itself spans 40 orders of magnitude:
+  GGX d log D = 2 (sin^2 - a^2 cos^2) / (a^2 cos^2 + sin^2) (theta_h, in [-2, 2]),
+  GGX d log(G1/cos) = -a^2 sin^2 / (r (cos + r)), r = sqrt(cos^2 + a^2 sin^2);
+  Beckmann d log D = 2 tan^2 theta_h / a^2 - 2; Walter's rational G1
+  d log G1 = -1 - 2.181 b / (3.535 + 2.181 b) + (2.276 b + 5.154 b^2) / (1 + 2.276 b
+  + 2.577 b^2) for b < 1.6, else 0 (b the G1 argument); the exact Smith G1
+  d log G1 = -alpha tan exp(-b^2) / (sqrt(pi) Q), Q its denominator (two terms
+  of dQ cancel exactly). Then d f / d alpha = f d log f / d log alpha / alpha.
+  Schlick's d f / d f0 = D G (1 - (1 - cos theta_d)^5) / (4 cos_i cos_o). The
+  exact conductor and dielectric Fresnel parameters are differentiated by a
+  central difference of the Fresnel term alone (elementwise and cheap; see
+  ``_fresnel_grads``), the rest of the model analytically.
 """
 
 from __future__ import annotations
@@ -47,7 +60,7 @@ import numpy as np
 from scipy.special import erf
 
 from gonio.brdf import fresnel as fr
-from gonio.brdf.base import Lobe, Model, Pair, ParamSpec
+from gonio.brdf.base import Grads, Lobe, Model, Pair, ParamSpec
 
 __all__ = ["FRESNEL_OPTIONS", "GGX", "Beckmann", "CookTorrance"]
 
@@ -107,6 +120,87 @@ def beckmann_g1_over_cos(c: np.ndarray, s2: np.ndarray, alpha: float, exact: boo
     return np.where(a < 1.6, rational, 1.0 / c)
 
 
+def ggx_parts(pair: Pair, a2: float) -> tuple[np.ndarray, np.ndarray]:
+    """(D G1 G1 / (4 cos_i cos_o), its derivative in log alpha / lobe) for GGX."""
+    t = a2 * pair.cos2_h + pair.sin2_h
+    lobe = a2 / (math.pi * t * t)
+    dlog = pair.sin2_h - a2 * pair.cos2_h
+    dlog *= 2.0
+    dlog /= t
+    for cos, cos2, sin2 in ((pair.ci, pair.ci2, pair.sin2_i), (pair.co, pair.co2, pair.sin2_o)):
+        a2s2 = a2 * sin2
+        r = np.sqrt(cos2 + a2s2)
+        cr = cos + r
+        lobe *= 2.0 / cr
+        dlog -= a2s2 / (r * cr)
+    lobe *= 0.25
+    return lobe, dlog
+
+
+def _beckmann_g1_dlog(
+    c: np.ndarray, s2: np.ndarray, alpha: float, exact: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """(G1 / cos, d log(G1/cos) / d log alpha) for Beckmann."""
+    den = np.maximum(alpha * np.sqrt(s2), c / 30.0)
+    b = c / den
+    if exact:
+        e = den * np.exp(-b * b) / _SQRT_PI
+        q = c * (1.0 + erf(b)) + e
+        return 2.0 / q, -e / q
+    g = 1.0 / c
+    dlog = np.zeros_like(c)
+    small = b < 1.6  # Walter's rational form holds here; G1 = 1 (g = 1/cos) beyond
+    if small.any():
+        bs, ds = b[small], den[small]
+        bb = bs * bs
+        poly = 1.0 + 2.276 * bs + 2.577 * bb
+        num = 3.535 + 2.181 * bs
+        g[small] = num / (ds * poly)
+        dlog[small] = (2.276 * bs + 5.154 * bb) / poly - 2.181 * bs / num - 1.0
+    return g, dlog
+
+
+def beckmann_parts(pair: Pair, alpha: float, exact: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(D G1 G1 / (4 cos_i cos_o), its derivative in log alpha / lobe) for Beckmann."""
+    a2 = alpha * alpha
+    c2 = pair.cos2_h
+    q = pair.sin2_h / (a2 * c2)
+    # exp(-q) is 0 below 1e-307 (q > 708); masking it skips numpy's slow underflow path.
+    lobe = np.zeros_like(q)
+    np.exp(-q, out=lobe, where=q < 708.0)
+    lobe /= (math.pi * a2) * (c2 * c2)
+    dlog = 2.0 * q - 2.0
+    for cos, sin2 in ((pair.ci, pair.sin2_i), (pair.co, pair.sin2_o)):
+        g, dg = _beckmann_g1_dlog(cos, sin2, alpha, exact)
+        lobe *= g
+        dlog += dg
+    lobe *= 0.25
+    return lobe, dlog
+
+
+def _fresnel_grads(fresnel: str, cos_d: np.ndarray, p: Mapping[str, Any]) -> Grads:
+    """d F / d (eta, k) of the exact Fresnel terms, by central differences of F alone.
+
+    The step is h = 1e-6 max(|x|, 1e-3), clipped into the parameter's bounds;
+    F is smooth in its parameters away from the dielectric's critical angle
+    (eta < 1 only), where the result is the mean of the one-sided slopes.
+    """
+    specs = {s.name: s for s in fresnel_params(fresnel)}
+    grads: Grads = {}
+    for name, spec in specs.items():
+        x = np.asarray(p[name], dtype=np.float64)
+        h = 1e-6 * np.maximum(np.abs(x), 1e-3)
+        hi = np.minimum(x + h, spec.upper)
+        lo = np.maximum(x - h, spec.lower)
+        up, down = dict(p), dict(p)
+        up[name] = hi if spec.per_channel else float(hi)
+        down[name] = lo if spec.per_channel else float(lo)
+        step = hi - lo
+        diff = fresnel_term(fresnel, cos_d, up) - fresnel_term(fresnel, cos_d, down)
+        grads[name] = diff / (step[:, None] if spec.per_channel else float(step))
+    return grads
+
+
 class _Microfacet(Model):
     distribution = ""
 
@@ -140,6 +234,31 @@ class _Microfacet(Model):
             f = np.repeat(f, c, axis=0)
         f *= d
         return f
+
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        alpha = p["alpha"]
+        if self.distribution == "ggx":
+            lobe, dlog = ggx_parts(pair, alpha * alpha)
+        else:
+            lobe, dlog = beckmann_parts(pair, alpha, self.exact_g1)
+        grads: Grads = {}
+        if self.fresnel == "schlick":
+            m5 = pair.schlick_m5
+            one_m5 = 1.0 - m5
+            f = np.multiply.outer(p["f0"], one_m5)
+            f += m5
+            grads["f0"] = (lobe * one_m5)[None, :]
+        else:
+            f = fresnel_term(self.fresnel, pair.cos_d, p)
+            for name, g in _fresnel_grads(self.fresnel, pair.cos_d, p).items():
+                g *= lobe
+                grads[name] = g
+            if f.shape[0] != c:
+                f = np.repeat(f, c, axis=0)
+        f *= lobe
+        dlog /= alpha
+        grads["alpha"] = f * dlog
+        return f, grads
 
 
 class GGX(_Microfacet):
@@ -177,3 +296,21 @@ class CookTorrance(Model):
         f = fr.schlick(vh[None, :], p["f0"][:, None])
         f *= d
         return f
+
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        m = p["m"]
+        m2 = m * m
+        ci, co, c2 = pair.ci, pair.co, pair.cos2_h
+        q = pair.sin2_h / (m2 * c2)
+        d = np.exp(-q) / (math.pi * m2 * c2 * c2)
+        two_ch_vh = 2.0 * pair.cos_h / pair.cos_d
+        d *= np.minimum(1.0 / (ci * co), two_ch_vh / np.maximum(ci, co))
+        d *= 0.25
+        m5 = pair.schlick_m5
+        one_m5 = 1.0 - m5
+        f = np.multiply.outer(p["f0"], one_m5)
+        f += m5
+        f *= d
+        dlog = 2.0 * q - 2.0  # d log D / d log m; the V-cavity G does not depend on m
+        dlog /= m
+        return f, {"m": f * dlog, "f0": (d * one_m5)[None, :]}

@@ -14,6 +14,8 @@ Decisions
   of the directions. This is exact, has no 0/0 at the normal (where the azimuth
   is undefined and the term is 0), and is what pbrt's guard against
   sin theta < 1e-4 approximates.
+* Gradients: d A / d s = -0.33 s / (s^2 + 0.33)^2 and d B / d s =
+  0.081 s / (s^2 + 0.09)^2 (from A and B above), d f / d rho = f / rho.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from gonio.brdf.base import Model, Pair, ParamSpec, weighted
+from gonio.brdf.base import Grads, Model, Pair, ParamSpec, weighted
 
 __all__ = ["OrenNayar"]
 
@@ -49,3 +51,20 @@ class OrenNayar(Model):
         term *= b
         term += a
         return weighted(term, p["rho"] / math.pi)
+
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        s = p["roughness"]
+        s2 = s * s
+        a = 1.0 - 0.5 * s2 / (s2 + 0.33)
+        b = 0.45 * s2 / (s2 + 0.09)
+        da = -0.33 * s / (s2 + 0.33) ** 2
+        db = 0.081 * s / (s2 + 0.09) ** 2
+        t = np.maximum(pair.tangential_dot, 0.0)
+        t /= np.maximum(pair.ci, pair.co)
+        term = b * t
+        term += a
+        term /= math.pi
+        value = weighted(term, p["rho"])
+        t *= db / math.pi
+        t += da / math.pi
+        return value, {"rho": term[None, :], "roughness": weighted(t, p["rho"])}

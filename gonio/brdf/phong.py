@@ -25,6 +25,11 @@ Decisions
   huge n without a floating-point exception.
 * The exponent n is bounded to [0.01, 1e6]: a log-scaled parameter needs a
   positive lower bound, and 1e6 is far sharper than any measured material.
+* Gradients (``_value_grad``): the lobe L = c^n is computed as exp(n log c)
+  from the pair's cached log c (:func:`~gonio.brdf.base.power_lobe`), and
+  dL/dn = L log c, which is 0 wherever L underflows. The linear weights'
+  derivatives are the lobes themselves; Blinn-Phong's normalisation N(n)
+  enters through d log N / dn = 1/(n+2) + 1/(n+4) - (1 - 2^(-n/2) ln2 / 2) / (2^(-n/2) + n).
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from gonio.brdf.base import Lobe, Model, Pair, ParamSpec, weighted
+from gonio.brdf.base import Grads, Lobe, Model, Pair, ParamSpec, power_lobe, weighted
 
 __all__ = ["BlinnPhong", "Phong", "PhongOriginal", "PhongReciprocal"]
 
@@ -44,6 +49,18 @@ KD = ParamSpec("k_d", 0.1, 0.0, 1.0, per_channel=True, unit="1/sr", doc="diffuse
 KS = ParamSpec("k_s", 1.0, 0.0, 1e7, per_channel=True, unit="1/sr", doc="specular constant")
 RHO_D = ParamSpec("rho_d", 0.3, 0.0, 1.0, per_channel=True, doc="diffuse albedo")
 RHO_S = ParamSpec("rho_s", 0.3, 0.0, 1.0, per_channel=True, doc="specular albedo at normal view")
+
+_INV_PI = 1.0 / math.pi
+
+
+def _const(value: float, n: int) -> np.ndarray:
+    """A (1, n) read-only array of one value: a gradient that is the same everywhere."""
+    return np.broadcast_to(value, (1, n))
+
+
+def _row(x: np.ndarray) -> np.ndarray:
+    """An (N,) lobe as a (1, N) gradient shared by every channel."""
+    return x[None, :]
 
 
 class _PhongLobe(Model):
@@ -63,6 +80,14 @@ class PhongOriginal(_PhongLobe):
         lobe /= pair.ci
         return weighted(lobe, p["k_s"], p["k_d"])
 
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        lobe, dlobe = power_lobe(pair.log_cos_alpha, p["n"])
+        lobe /= pair.ci
+        dlobe /= pair.ci
+        value = weighted(lobe, p["k_s"], p["k_d"])
+        grads = {"k_d": _const(1.0, pair.n), "k_s": _row(lobe), "n": weighted(dlobe, p["k_s"])}
+        return value, grads
+
 
 class PhongReciprocal(_PhongLobe):
     """f_r = k_d + k_s cos^n(alpha): reciprocal, but not energy conserving."""
@@ -72,6 +97,12 @@ class PhongReciprocal(_PhongLobe):
 
     def _eval(self, pair: Pair, p: Mapping[str, Any], c: int) -> np.ndarray:
         return weighted(np.power(pair.cos_alpha, p["n"]), p["k_s"], p["k_d"])
+
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        lobe, dlobe = power_lobe(pair.log_cos_alpha, p["n"])
+        value = weighted(lobe, p["k_s"], p["k_d"])
+        grads = {"k_d": _const(1.0, pair.n), "k_s": _row(lobe), "n": weighted(dlobe, p["k_s"])}
+        return value, grads
 
 
 class Phong(_PhongLobe):
@@ -84,6 +115,22 @@ class Phong(_PhongLobe):
         n = p["n"]
         norm = (n + 2.0) / (2.0 * math.pi)
         return weighted(np.power(pair.cos_alpha, n), p["rho_s"] * norm, p["rho_d"] / math.pi)
+
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        n = p["n"]
+        norm = (n + 2.0) / (2.0 * math.pi)
+        lobe, dlobe = power_lobe(pair.log_cos_alpha, n)
+        value = weighted(lobe, p["rho_s"] * norm, p["rho_d"] * _INV_PI)
+        # d/dn [(n+2)/(2 pi) L] = L / (2 pi) + (n+2)/(2 pi) dL/dn
+        dlobe *= norm
+        dlobe += lobe * (0.5 * _INV_PI)
+        lobe *= norm
+        grads = {
+            "rho_d": _const(_INV_PI, pair.n),
+            "rho_s": _row(lobe),
+            "n": weighted(dlobe, p["rho_s"]),
+        }
+        return value, grads
 
 
 class BlinnPhong(Model):
@@ -101,3 +148,23 @@ class BlinnPhong(Model):
         # cos^n(theta_h) = (cos^2 theta_h)^(n/2): no square root needed.
         lobe = np.power(pair.cos2_h, 0.5 * n)
         return weighted(lobe, p["rho_s"] * norm, p["rho_d"] / math.pi)
+
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        n = p["n"]
+        two_n = 2.0 ** (-n / 2.0)
+        norm = (n + 2.0) * (n + 4.0) / (8.0 * math.pi * (two_n + n))
+        dlog_norm = (
+            1.0 / (n + 2.0) + 1.0 / (n + 4.0) - (1.0 - 0.5 * math.log(2.0) * two_n) / (two_n + n)
+        )
+        lobe, dlobe = power_lobe(pair.log_cos2_h, 0.5 * n)  # dlobe = dL / d(n/2)
+        value = weighted(lobe, p["rho_s"] * norm, p["rho_d"] * _INV_PI)
+        # d/dn [N L] = N (L dlogN/dn + dL/dn), dL/dn = dL/d(n/2) / 2
+        dlobe *= 0.5 * norm
+        dlobe += lobe * (norm * dlog_norm)
+        lobe *= norm
+        grads = {
+            "rho_d": _const(_INV_PI, pair.n),
+            "rho_s": _row(lobe),
+            "n": weighted(dlobe, p["rho_s"]),
+        }
+        return value, grads

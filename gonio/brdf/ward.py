@@ -14,6 +14,8 @@ Decisions
   only where both directions lie within 1e-50 rad of the horizon; there the
   lobe is either exactly 0 (off the mirror direction) or, on it, the model's own
   1/(4 cos^2 theta) growth, capped instead of overflowing.
+* Gradients: d log f / d log alpha_x = 2 (h_x / alpha_x)^2 / h_z^2 - 1, the same
+  for alpha_y; in the isotropic form (no alpha_y) the two add up on alpha_x.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from gonio.brdf.base import Lobe, Model, Pair, Params, ParamSpec, weighted
+from gonio.brdf.base import Grads, Lobe, Model, Pair, Params, ParamSpec, weighted
 
 __all__ = ["Ward"]
 
@@ -60,3 +62,27 @@ class Ward(Model):
         lobe *= hh
         lobe /= hz2 * hz2
         return weighted(lobe, p["rho_s"] / (math.pi * ax * ay))
+
+    def _value_grad(self, pair: Pair, p: Mapping[str, Any], c: int) -> tuple[np.ndarray, Grads]:
+        ax = p["alpha_x"]
+        ay = p.get("alpha_y", ax)
+        hx, hy, hz, hh = pair.h
+        hz2 = np.maximum(hz * hz, 1e-100)
+        u2 = hx / ax
+        u2 *= u2
+        u2 /= hz2
+        v2 = hy / ay
+        v2 *= v2
+        v2 /= hz2
+        lobe = np.exp(-(u2 + v2))
+        lobe *= hh
+        lobe /= hz2 * hz2
+        lobe /= math.pi * ax * ay
+        value = weighted(lobe, p["rho_s"])
+        grads: Grads = {"rho_s": lobe[None, :]}
+        if "alpha_y" in p:
+            grads["alpha_x"] = weighted(lobe * ((2.0 * u2 - 1.0) / ax), p["rho_s"])
+            grads["alpha_y"] = weighted(lobe * ((2.0 * v2 - 1.0) / ay), p["rho_s"])
+        else:
+            grads["alpha_x"] = weighted(lobe * ((2.0 * (u2 + v2) - 2.0) / ax), p["rho_s"])
+        return value, grads
