@@ -42,7 +42,10 @@ Decisions
   with the reason, its actuations counted, and the run goes on.
 * Consumers are plain objects with ``on_start(info)``, ``on_samples(samples)``
   and ``on_stop(status)``; a consumer that raises is reported, not allowed to
-  lose the run's data.
+  lose the run's data.  With ``stop_when_converged``, a consumer whose
+  ``should_stop()`` is true (the live fitter, once its parameters are stable
+  and their uncertainty under target) ends the run before the next pose:
+  ``interrupted``, resumable, the actuations of the remaining poses saved.
 """
 
 from __future__ import annotations
@@ -210,6 +213,7 @@ class _Context:
         )
     )
     poses_measured: int = 0
+    stop_when_converged: bool = False
 
 
 # ------------------------------------------------------------------------ starting a run
@@ -254,6 +258,7 @@ def start(
     sample_size_mm: float | None = None,
     consumers: Sequence[Consumer] = (),
     say: Callable[[str], None] = lambda _m: None,
+    stop_when_converged: bool = False,
 ) -> RunOutcome:
     """Plan, schedule and measure a new run into the folder ``out`` (see the module docstring).
 
@@ -356,6 +361,7 @@ def start(
             vias={int(k): v for k, v in meta["vias"].items()},
             budget=budget,
             notes=notes,
+            stop_when_converged=stop_when_converged,
         )
     except BaseException:
         devices.close()
@@ -452,6 +458,7 @@ def resume(
     ledger: Path | None = None,
     consumers: Sequence[Consumer] = (),
     say: Callable[[str], None] = lambda _m: None,
+    stop_when_converged: bool = False,
 ) -> RunOutcome:
     """Carry on with the run in ``folder`` from what the folder holds.
 
@@ -505,6 +512,7 @@ def resume(
             vias={int(k): v for k, v in meta["vias"].items()},
             budget=meta.get("budget"),
             notes=[*meta.get("notes", []), "resumed"],
+            stop_when_converged=stop_when_converged,
         )
     except BaseException:
         devices.close()
@@ -611,6 +619,11 @@ def run(ctx: _Context, consumers: Sequence[Consumer], stop: StopRequest) -> str:
         if stop.requested:
             store.set_status("interrupted", "stopped after the pose in hand (Ctrl-C)")
             return "interrupted"
+        if ctx.stop_when_converged and any(_converged(c) for c in consumers):
+            note = "stopped early: the live fit converged; resume to measure the rest"
+            ctx.notes.append(note)
+            store.set_status("interrupted", note)
+            return "interrupted"
         samples = _pose(ctx, index)
         if samples is None:
             continue
@@ -628,6 +641,12 @@ def run(ctx: _Context, consumers: Sequence[Consumer], stop: StopRequest) -> str:
         return "interrupted"
     store.set_status("complete")
     return "complete"
+
+
+def _converged(consumer: Consumer) -> bool:
+    """Whether a consumer (a live fitter) says the measurement can stop."""
+    should_stop = getattr(consumer, "should_stop", None)
+    return bool(should_stop()) if callable(should_stop) else False
 
 
 def _pose(ctx: _Context, index: int) -> BRDFSamples | None:
@@ -703,6 +722,15 @@ def _pose(ctx: _Context, index: int) -> BRDFSamples | None:
         store.mark_failed(index, str(exc))
         return None
     samples = patches.samples
+    if len(samples) == 0:
+        nx, ny = patches.grid
+        store.mark_failed(
+            index,
+            f"no usable patch on the sample ({patches.empty} of {nx * ny} patches empty): "
+            "it was saturated or dark in every frame, or out of view; check the exposure "
+            "(--prior sizes brackets to the sample)",
+        )
+        return None
     clock = _lap(ctx, "radiometry", clock)
     store.commit_pose(index, captures, samples)
     _lap(ctx, "commit", clock)

@@ -732,7 +732,7 @@ def export_command(
 class _RunProgress:
     """The acquisition's progress display (a consumer): poses, ETA, actuations, samples."""
 
-    def __init__(self, console: Console) -> None:
+    def __init__(self, console: Console, live: Any = None) -> None:
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -757,6 +757,7 @@ class _RunProgress:
         self.samples = 0
         self.info: Any = None
         self.ledger: Any = None
+        self.live = live
 
     def on_start(self, info: Any) -> None:
         from gonio.capture import ShutterLedger
@@ -772,16 +773,51 @@ class _RunProgress:
         self.samples += len(samples.value)
         spent = len(self.ledger.run_actuations(self.info.run_id))
         budget = f" of {self.info.budget:,}" if self.info.budget else ""
-        self.progress.update(
-            self.task,
-            advance=1,
-            extra=f"actuations {spent:,}{budget}, samples {self.samples:,}",
-        )
+        extra = f"actuations {spent:,}{budget}, samples {self.samples:,}"
+        if self.live is not None:
+            extra += ", " + _fit_line(self.live.snapshot())
+        self.progress.update(self.task, advance=1, extra=extra)
 
     def on_stop(self, status: str) -> None:
         self.progress.stop()
         if self.ledger is not None:
             self.ledger.close()
+
+
+def _fit_line(snapshot: Any) -> str:
+    """The live fit's current parameters, short: ``fit alpha 0.201 +- 0.002, ...``."""
+    if snapshot.error:
+        return f"fit failed: {snapshot.error}"
+    if not snapshot.params:
+        return "fit: waiting for samples"
+    parts = []
+    for name, value in snapshot.params.items():
+        v = value if isinstance(value, int | float) else np.mean(value)
+        parts.append(f"{name} {float(v):.3g}")
+    state = " (converged)" if snapshot.converged else ""
+    return "fit " + ", ".join(parts) + state
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, list | tuple):
+        return ", ".join(_fmt(v) for v in value)
+    return f"{float(value):.4g}"
+
+
+def _demo_fit(samples: Any, scene_text: str) -> dict[str, Any] | None:
+    """Fit the scene's own model family to the demo's samples; the truth beside it."""
+    import tomllib
+
+    from gonio.fit import fit
+
+    brdf_table = tomllib.loads(scene_text).get("sample", {}).get("brdf", {}) if scene_text else {}
+    if not brdf_table:
+        return None
+    options = {k: v for k, v in brdf_table.items() if k not in ("model", "params")}
+    model = brdf.get(brdf_table["model"], **options)
+    return {"result": fit(samples, model), "truth": dict(brdf_table.get("params", {}))}
 
 
 def _print_outcome(outcome: Any) -> None:
@@ -839,15 +875,33 @@ def acquire_command(
     sample_mm: Annotated[
         float | None, typer.Option(help="Sample size (mm); a simulated scene knows its own.")
     ] = None,
+    fit_model: Annotated[
+        str | None, typer.Option("--fit", help="Fit this BRDF model live while measuring.")
+    ] = None,
+    fresnel: Annotated[str | None, typer.Option(help="Fresnel option of the --fit model.")] = None,
+    stop_when_converged: Annotated[
+        bool, typer.Option(help="With --fit: stop once the live fit has converged.")
+    ] = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Measure a material: plan, move, capture, convert, store; or resume a run."""
     from gonio import acquire
     from gonio.errors import ConfigError
 
+    if stop_when_converged and fit_model is None:
+        raise ConfigError("--stop-when-converged needs --fit MODEL (the live fit decides)")
+    live = None
+    if fit_model is not None:
+        from gonio.fit import LiveFitter
+
+        options = {"fresnel": fresnel} if fresnel else {}
+        live = LiveFitter(brdf.get(fit_model, **options))
+
     if over_budget not in ("refuse", "coarsen", "priority"):
         raise ConfigError(f"--over-budget: {over_budget!r}; accepted: refuse, coarsen, priority")
-    progress = [] if as_json else [_RunProgress(err)]
+    progress: list[Any] = [] if as_json else [_RunProgress(err, live)]
+    if live is not None:
+        progress.insert(0, live)
     say = (lambda _m: None) if as_json else (lambda m: err.print(m, highlight=False))
     if resume_run is not None:
         if any(v is not None for v in (rig, plan, scene, calib, out_dir)):
@@ -855,7 +909,13 @@ def acquire_command(
                 "--resume takes the run's own rig, plan, scene and calibration; "
                 "give only --resume RUN (and optionally --ledger)"
             )
-        outcome = acquire.resume(resume_run, ledger=ledger, consumers=progress, say=say)
+        outcome = acquire.resume(
+            resume_run,
+            ledger=ledger,
+            consumers=progress,
+            say=say,
+            stop_when_converged=stop_when_converged,
+        )
     else:
         missing = [
             n for n, v in (("--rig", rig), ("--plan", plan), ("--out", out_dir)) if v is None
@@ -876,11 +936,17 @@ def acquire_command(
             sample_size_mm=sample_mm,
             consumers=progress,
             say=say,
+            stop_when_converged=stop_when_converged,
         )
+    payload = outcome.as_dict()
+    if live is not None and live.result is not None:
+        payload["fit"] = live.result.as_dict()
     if as_json:
-        _emit(outcome.as_dict())
+        _emit(payload)
     else:
         _print_outcome(outcome)
+        if live is not None and live.result is not None:
+            out.print("live fit at the end: " + _fit_line(live.snapshot()))
 
 
 @app.command()
@@ -936,6 +1002,8 @@ def demo(
     )
     with RunStore.open(run_dir, readonly=True) as store:
         samples = store.samples()
+        scene_text = store.scene_text or ""
+    fitted = _demo_fit(samples, scene_text) if len(samples.value) else None
     summary = {
         **outcome.as_dict(),
         "scene": str(scene),
@@ -948,10 +1016,26 @@ def demo(
         if len(samples.value)
         else None,
     }
+    if fitted is not None:
+        summary["fit"] = fitted["result"].as_dict()
+        summary["truth"] = fitted["truth"]
     if as_json:
         _emit(summary)
         return
     _print_outcome(outcome)
+    if fitted is not None:
+        result = fitted["result"]
+        table = Table(title=f"Fit of {result.model} to the measured samples, against the truth")
+        for column in ("parameter", "fitted", "+- (1 sigma)", "truth (the scene)"):
+            table.add_column(column, justify="right" if column != "parameter" else "left")
+        for name, value in result.params.items():
+            sigma = result.uncertainty.get(name)
+            table.add_row(name, _fmt(value), _fmt(sigma), _fmt(fitted["truth"].get(name)))
+        out.print(table)
+        out.print(
+            f"fit: {result.evaluations} evaluations in {result.wall_s:.2f} s, "
+            f"relative RMS error {result.errors.get('rel_rms', float('nan')):.2%}"
+        )
     out.print(
         f"measured {outcome.samples:,} BRDF samples of {scene.stem} with "
         f"{outcome.actuations_run} shutter actuations; files in {run_dir}, "
@@ -1195,6 +1279,57 @@ def bench_acquire_command(
     out.print(
         f"{result.actuations} shutter actuations for {result.samples:,} BRDF samples: "
         f"{result.actuations_per_sample:.4f} actuations per sample"
+    )
+
+
+@app.command("report")
+def report_command(
+    run: Annotated[Path, typer.Argument(help="A run folder (the one holding run.sqlite).")],
+    model: Annotated[
+        str | None,
+        typer.Option(
+            help="Model to fit, e.g. lambert+ggx or ggx(fresnel=conductor); default: a "
+            "simulated run's scene model, else lambert+ggx."
+        ),
+    ] = None,
+    compare: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated models to fit and rank by BIC; the best is shown."),
+    ] = None,
+    out_file: Annotated[
+        Path | None,
+        typer.Option("--out", help="The page to write (default RUN/report.html; PNGs beside it)."),
+    ] = None,
+    ledger: Annotated[
+        Path | None, typer.Option(help="Shutter ledger to read instead of the one the run names.")
+    ] = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Write an HTML report of a run: fit, plots, coverage, residuals, shutter actuations."""
+    from gonio.report import split_models, write_report
+
+    names = [n.strip() for n in split_models(compare or "") if n.strip()]
+    if compare is not None and not names:
+        raise GonioError("--compare: name the models to rank, e.g. --compare ggx,lambert+ggx")
+    with err.status("writing the report") as status:
+        report = write_report(
+            run,
+            model=model,
+            compare_models=names,
+            out=out_file,
+            ledger=ledger,
+            progress=lambda m: status.update(m),
+        )
+    if as_json:
+        _emit(report.as_dict())
+        return
+    fit = report.fit
+    out.print(
+        f"wrote {report.html} ({len(report.plots)} plots in {report.plots[0].parent}): "
+        f"{fit.model} fitted to {fit.n_samples:,} samples of run {run}",
+        markup=False,
+        highlight=False,
+        soft_wrap=True,
     )
 
 

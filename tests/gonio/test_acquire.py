@@ -43,7 +43,7 @@ pairs_deg = [
 ]
 [timing]
 settle_s = 0.1
-exposure_s = 0.01
+exposure_s = 0.001
 frames_per_pose = 1
 frame_overhead_s = 0.1
 """
@@ -128,7 +128,7 @@ def test_an_over_budget_run_is_refused_with_the_numbers(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("policy", ["coarsen", "priority"])
 def test_each_budget_policy_keeps_within_the_budget(tmp_path: Path, policy: str) -> None:
-    outcome = start(tmp_path, budget=4, over_budget=policy)
+    outcome = start(tmp_path, budget=4, over_budget=policy, prior="scene")
     assert outcome.status == "complete"
     assert outcome.actuations_run <= 4
     assert outcome.poses_done == outcome.poses_total <= 4
@@ -312,3 +312,60 @@ def test_bad_acquire_arguments_are_one_line_and_exit_2(
     assert run.returncode == 2
     assert expected in run.stderr
     assert run.stderr.count("\n") == 1
+
+
+def test_a_live_fit_that_converges_stops_the_run_early_and_saves_actuations(
+    tmp_path: Path,
+) -> None:
+    from gonio import brdf
+    from gonio.fit import LiveFitter
+
+    # a looser target than the default, so that it converges within the plan
+    live = LiveFitter(
+        brdf.get("lambert+ggx"), every_samples=1, every_s=0.01, target=0.05, stable=0.01
+    )
+    plan = REPO / "configs" / "plans" / "quick.toml"
+    rig = rig_file(tmp_path, time_scale=10.0)  # poses slow enough for the refits to keep up
+    outcome = start(
+        tmp_path, rig=rig, plan=plan, consumers=[live], stop_when_converged=True, prior="scene"
+    )
+    assert outcome.status == "interrupted"
+    assert any("live fit converged" in note for note in outcome.notes)
+    assert 0 < outcome.poses_done < outcome.poses_total
+    assert outcome.actuations_run < 3 * outcome.poses_total  # the rest was never shot
+    assert live.result is not None
+    scene = load_scene(SCENES / "plastic.toml")
+    assert live.result.params["alpha"] == pytest.approx(scene.params["alpha"], rel=0.05)
+
+
+def test_demo_measures_gold_and_recovers_its_parameters(tmp_path: Path) -> None:
+    run = gonio(
+        "demo",
+        "--json",
+        "--out",
+        str(tmp_path / "demo"),
+        "--ledger",
+        str(tmp_path / "l.sqlite"),
+        cwd=REPO,
+    )
+    assert run.returncode == 0, run.stderr
+    payload = json.loads(run.stdout)
+    assert payload["status"] == "complete"
+    assert payload["actuations_run"] == payload["captures_stored"]
+    fit, truth = payload["fit"], payload["truth"]
+    assert fit["params"]["alpha"] == pytest.approx(truth["alpha"], rel=0.01)
+    for name in ("eta", "k"):
+        assert fit["params"][name] == pytest.approx(truth[name], rel=0.02)
+
+
+def test_a_pose_whose_frames_hold_no_usable_patch_fails_and_says_why(tmp_path: Path) -> None:
+    # the plan's fixed 0.5 s frames saturate the whole sample
+    long = PLAN.replace("exposure_s = 0.001", "exposure_s = 0.5")
+    assert long != PLAN
+    outcome = start(tmp_path, plan=plan_file(tmp_path, long))
+    assert outcome.poses_done == 0
+    assert outcome.poses_failed == 6
+    with RunStore.open(outcome.run, readonly=True) as store:
+        reasons = {p.reason for p in store.poses() if p.status == "failed"}
+    assert len(reasons) == 1
+    assert "no usable patch" in reasons.pop()

@@ -253,7 +253,7 @@ def test_full_plan_order_is_much_shorter_than_raster(full_plan: Plan) -> None:
 def test_estimates_add_up(quick_plan: Plan) -> None:
     spec = load_plan(QUICK)
     assert quick_plan.actuations == quick_plan.poses * spec.frames_per_pose == quick_plan.poses * 3
-    assert quick_plan.exposure_s == pytest.approx(quick_plan.actuations * 0.05)
+    assert quick_plan.exposure_s == pytest.approx(quick_plan.actuations * 0.001)
     assert quick_plan.overhead_s == pytest.approx(quick_plan.actuations * 1.0)
     assert quick_plan.total_s == pytest.approx(
         quick_plan.ordered.time + quick_plan.exposure_s + quick_plan.overhead_s
