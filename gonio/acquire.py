@@ -37,7 +37,9 @@ Decisions
 * Ctrl-C: the first asks the loop to stop after the pose in hand, the second
   stops at once; either way the committed poses stay valid and the run is
   marked ``interrupted``.  A servo hardware error or a bus failure stops the
-  run (``failed``) with the joint named; a pose whose frames cannot be turned
+  run (``failed``) with the joint named; a frame the camera fails to deliver is
+  captured again up to ``[camera] retries`` times (each attempt an actuation in
+  the ledger); a pose whose frames cannot be turned
   into samples (all saturated, all dark, unreadable) is marked ``failed``
   with the reason, its actuations counted, and the run goes on.
 * Consumers are plain objects with ``on_start(info)``, ``on_samples(samples)``
@@ -681,12 +683,18 @@ def _pose(ctx: _Context, index: int) -> BRDFSamples | None:
                 )
             )
             continue
-        trigger = ctx.ledger.trigger(ctx.serial, ctx.run_id, index, frame)
-        try:
-            shot = devices.camera.capture(exposure, bracket.iso, path, trigger)
-        except CaptureError as exc:
-            store.mark_failed(index, f"capture of frame {frame} failed: {exc}")
-            return None
+        attempts = 1 + int(getattr(rig.config.camera, "retries", 0))
+        for attempt in range(attempts):
+            trigger = ctx.ledger.trigger(ctx.serial, ctx.run_id, index, frame)
+            try:
+                shot = devices.camera.capture(exposure, bracket.iso, path, trigger)
+                break
+            except CaptureError as exc:
+                if attempt + 1 < attempts:
+                    ctx.notes.append(f"pose {index} frame {frame}: {exc}; captured again")
+                    continue
+                store.mark_failed(index, f"capture of frame {frame} failed: {exc}")
+                return None
         if trigger.actuation_id is None:
             raise CaptureError(
                 f"camera {ctx.serial}: a frame arrived without its trigger being recorded"

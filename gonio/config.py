@@ -417,9 +417,11 @@ class FaultFile(ConfigModel):
         "silent",
         "no_file",
         "corrupt_file",
+        "reset",
     ] = Field(
         description="a fault kind: servos: drop, corrupt, garbage, delay, lost_instruction, "
-        "hardware, silent; camera: no_file, corrupt_file",
+        "hardware, silent; camera: no_file, corrupt_file; light: drop, corrupt, garbage, "
+        "delay, reset",
     )
     servo: int | None = Field(None, ge=0, le=252, description="a servo ID (default: every one)")
     probability: float = Field(1.0, ge=0.0, le=1.0, description="a number in [0, 1]")
@@ -484,6 +486,13 @@ class _CameraBase(ConfigModel):
     serial: str = Field(min_length=1, description=_SERIAL_TEXT)
     shutter: ShutterKind = Field("mechanical", description=_SHUTTER_TEXT)
     rated_life: int = Field(100_000, gt=0, description=_LIFE_TEXT)
+    retries: int = Field(
+        1,
+        ge=0,
+        le=5,
+        description="an integer 0..5: captures of a frame repeated after a failed one "
+        "(each costs an actuation)",
+    )
 
 
 class SimCameraConfig(_CameraBase):
@@ -502,13 +511,31 @@ class Gphoto2CameraConfig(_CameraBase):
     model: str | None = Field(None, description="a string, the camera model gphoto2 reports")
 
 
-class SimLightConfig(ConfigModel):
-    """``[light] kind = "sim"``: the simulated light."""
+class _LightOptions(ConfigModel):
+    """What the light driver needs, simulated controller or real."""
+
+    retries: int = Field(
+        3, ge=0, le=20, description="an integer 0..20, retries of a timed-out or garbled reply"
+    )
+    timeout_s: float = Field(
+        0.2, gt=0.0, le=5.0, description="a number in (0, 5], seconds a reply may take"
+    )
+
+
+class SimLightConfig(_LightOptions):
+    """``[light] kind = "sim"``: the real driver against the light-controller emulator on a pty."""
 
     kind: Literal["sim"] = Field(description="'sim' or 'serial'")
+    time_scale: float = Field(
+        1.0, gt=0.0, description="a number > 0, simulated seconds per wall-clock second"
+    )
+    seed: int = Field(0, ge=0, description="an integer >= 0, seeds the emulator's faults")
+    faults: list[FaultFile] = Field(
+        default_factory=list, description="a list of faults to inject (tables with kind ...)"
+    )
 
 
-class SerialLightConfig(ConfigModel):
+class SerialLightConfig(_LightOptions):
     """``[light] kind = "serial"``: a light controller on a serial port."""
 
     kind: Literal["serial"] = Field(description="'sim' or 'serial'")
@@ -517,6 +544,13 @@ class SerialLightConfig(ConfigModel):
         description="a serial port such as '/dev/ttyACM0' (required when kind = 'serial')",
     )
     baudrate: int = Field(115200, gt=0, description="an integer > 0, in bit/s")
+    connect_s: float = Field(
+        3.0,
+        gt=0.0,
+        le=30.0,
+        description="a number in (0, 30], seconds to wait for the controller to boot after "
+        "the port opens (opening resets an Arduino)",
+    )
 
 
 ServosConfig = SimServosConfig | DynamixelServosConfig

@@ -155,8 +155,20 @@ def test_transient_bus_faults_are_retried_and_the_run_completes(tmp_path: Path) 
     assert outcome.poses_done == 6
 
 
-def test_a_frame_that_never_arrives_still_counts_and_the_pose_is_retried(tmp_path: Path) -> None:
+def test_a_frame_that_never_arrives_is_captured_again_and_both_count(tmp_path: Path) -> None:
     rig = rig_file(tmp_path, camera_faults='[{ kind = "no_file", after = 2 }]')
+    outcome = start(tmp_path, rig=rig)  # [camera] retries defaults to 1
+    assert outcome.status == "complete"
+    assert outcome.poses_done == 6
+    assert outcome.actuations_run == outcome.captures_stored + 1  # the lost frame is counted
+    assert any("captured again" in note for note in outcome.notes)
+
+
+def test_a_frame_that_never_arrives_still_counts_and_the_pose_is_retried(tmp_path: Path) -> None:
+    text = rig_file(tmp_path, camera_faults='[{ kind = "no_file", after = 2 }]').read_text()
+    rig = tmp_path / "rig-no-retry.toml"
+    rig.write_text(text.replace('[camera]\nkind = "sim"', '[camera]\nkind = "sim"\nretries = 0'))
+    assert "retries = 0" in rig.read_text()
     outcome = start(tmp_path, rig=rig)
     assert outcome.poses_failed == 1
     assert outcome.status == "interrupted"  # a failed pose is left for a resume
