@@ -281,7 +281,7 @@ def start(
     stage = out.with_name(f".{out.name}.staging")
     shutil.rmtree(stage, ignore_errors=True)
     (stage / "inputs").mkdir(parents=True)
-    created = False
+    made_folder = not out.exists()
     store = None
     devices = open_devices(rig, scene_path, stage / "calibration")
     try:
@@ -333,7 +333,6 @@ def start(
             simulated=devices.simulated,
             notes=notes,
         )
-        created = not out.exists()
         store = RunStore.create(
             out,
             rig_text=texts["rig"],
@@ -344,7 +343,6 @@ def start(
             channels=tuple(devices_channels(calibration)),
             meta=meta,
         )
-        created = True
         for item in stage.iterdir():
             os.replace(item, out / item.name)
         stage.rmdir()
@@ -370,8 +368,15 @@ def start(
         if store is not None:
             store.close()
         shutil.rmtree(stage, ignore_errors=True)
-        if created and store is not None:
-            shutil.rmtree(out, ignore_errors=True)
+        if store is not None:  # the store was made: take back what this call put there
+            if made_folder:
+                shutil.rmtree(out, ignore_errors=True)
+            else:
+                for item in list(out.iterdir()):  # the folder was the user's, empty
+                    if item.is_dir():
+                        shutil.rmtree(item, ignore_errors=True)
+                    else:
+                        item.unlink()
         raise
     return _measure(ctx, consumers, t0)
 
