@@ -123,7 +123,7 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> dict:
     rig_text = SIM_RIG.read_text().replace("time_scale = 10.0", "time_scale = 40.0")
     rig_text = rig_text.replace(
         '[camera]\nkind = "sim"',
-        '[camera]\nkind = "sim"\nfaults = [{ kind = "no_file", after = 2 }]',
+        '[camera]\nkind = "sim"\nretries = 0\nfaults = [{ kind = "no_file", after = 2 }]',
     )
     assert "time_scale = 40.0" in rig_text
     assert "no_file" in rig_text
