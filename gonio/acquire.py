@@ -667,6 +667,9 @@ def _pose(ctx: _Context, index: int) -> BRDFSamples | None:
         _move(ctx, dict(zip(rig.joint_names, via, strict=True)))
     state = _move(ctx, goals)
     clock = _lap(ctx, "move", clock)
+    # once per pose: idempotent, and a light controller that reset since the last
+    # pose is found (and put back) before any frame is taken in the dark
+    devices.light.set(True)
     frames_dir = ctx.folder / "frames"
     frames_dir.mkdir(exist_ok=True)
     earlier = {a.frame: a for a in ctx.ledger.pose_actuations(ctx.run_id, index) if a.arrived}

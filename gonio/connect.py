@@ -4,7 +4,11 @@
 it); this module loads them by name, at run time, from the ``kind`` of each
 device table.  ``[servos] kind = "dynamixel"`` opens the real driver on the
 configured port; ``kind = "sim"`` starts the servo emulator on a pty and opens
-the *same* real driver on it, so every simulated run exercises the driver.
+the *same* real driver on it, so every simulated run exercises the driver.  The
+light does the same: ``[light] kind = "serial"`` opens
+``drivers.serial_light.SerialLight`` on the configured port, ``kind = "sim"``
+starts ``sim.light.LightControllerEmulator`` on a pty and opens the same
+driver on it; the simulated camera reads the emulator's true output.
 """
 
 from __future__ import annotations
@@ -21,7 +25,14 @@ from gonio.devices import Camera, JointState, Light, ServoBus
 from gonio.errors import ConfigError
 from gonio.servo_table import joint_to_pulses
 
-__all__ = ["Devices", "SimulatedServoBus", "open_devices", "open_servo_bus"]
+__all__ = [
+    "Devices",
+    "SimulatedLight",
+    "SimulatedServoBus",
+    "open_devices",
+    "open_light",
+    "open_servo_bus",
+]
 
 
 class SimulatedServoBus:
@@ -115,6 +126,71 @@ def open_servo_bus(rig: RigConfig) -> ServoBus:
     return SimulatedServoBus(driver, emulator)
 
 
+class SimulatedLight:
+    """The real light driver on an emulator's pty; closing it stops the emulator too.
+
+    Attributes
+    ----------
+    driver:
+        The :class:`drivers.serial_light.SerialLight` talking to the emulator.
+    emulator:
+        The :class:`sim.light.LightControllerEmulator` (its true output is
+        what the simulated camera renders with).
+    """
+
+    def __init__(self, driver: Any, emulator: Any) -> None:
+        self.driver = driver
+        self.emulator = emulator
+
+    def set(self, on: bool, level: float = 1.0) -> None:
+        self.driver.set(on, level)
+
+    @property
+    def output(self) -> float:
+        """The light's true output in [0, 1], read from the emulator."""
+        return float(self.emulator.output)
+
+    def close(self) -> None:
+        try:
+            self.driver.close()
+        finally:
+            self.emulator.close()
+
+    def __enter__(self) -> SimulatedLight:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_light(rig: RigConfig) -> Light:
+    """Connect to (or, for ``kind = "sim"``, start and connect to) the rig's light controller.
+
+    Raises
+    ------
+    CommError
+        The port cannot be opened, or the controller does not answer as a gonio
+        light controller.
+    """
+    driver_cls = importlib.import_module("drivers.serial_light").SerialLight
+    light = rig.light
+    if light.kind == "serial":
+        return driver_cls.from_rig(rig)  # type: ignore[no-any-return]
+    faults_mod = importlib.import_module("sim.faults")
+    faults = faults_mod.FaultInjector(
+        [faults_mod.Fault(**f.model_dump()) for f in light.faults], light.seed
+    )
+    emulator = importlib.import_module("sim.light").LightControllerEmulator(
+        faults=faults, time_scale=light.time_scale, seed=light.seed
+    )
+    try:
+        driver = driver_cls.from_rig(rig, port=emulator.port)
+    except BaseException:
+        emulator.close()
+        raise
+    return SimulatedLight(driver, emulator)
+
+
 @dataclass
 class Devices:
     """The rig's devices, opened together; :meth:`close` leaves them safe.
@@ -139,20 +215,26 @@ class Devices:
     true_calibration: Calibration | None = None
 
     def close(self) -> None:
-        """Light off, then close the bus (and the emulator behind a simulated one)."""
+        """Light off, then close the light and the bus (and the emulators behind them)."""
         try:
             self.light.set(False)
         finally:
-            self.bus.close()
+            try:
+                close = getattr(self.light, "close", None)
+                if close is not None:
+                    close()
+            finally:
+                self.bus.close()
 
 
 def open_devices(rig: Any, scene: Path | None = None, workdir: Path | None = None) -> Devices:
     """Open the servo bus, camera and light of a :class:`gonio.rig.Rig`.
 
-    A rig whose devices are of ``kind = "sim"`` starts the servo emulator, the
-    simulated light and the simulated camera (which photographs ``scene``), so
-    it needs no other process.  ``workdir`` receives a simulated scene's true
-    calibration references (flat and dark frames).
+    A rig whose devices are of ``kind = "sim"`` starts the servo emulator and
+    the light-controller emulator (each behind its real driver) and the
+    simulated camera (which photographs ``scene``), so it needs no other process.
+    ``workdir`` receives a simulated scene's true calibration references (flat
+    and dark frames).
 
     Raises
     ------
@@ -163,11 +245,16 @@ def open_devices(rig: Any, scene: Path | None = None, workdir: Path | None = Non
     config: RigConfig = rig.config
     if config.arms is None:
         raise ConfigError(f"{config.source}: arms: the rig needs an [arms] table")
-    if config.camera.kind != "sim" or config.light.kind != "sim":
+    if config.camera.kind != "sim":
         raise ConfigError(
-            f"{config.source}: camera kind {config.camera.kind!r} / light kind "
-            f"{config.light.kind!r}: this version drives only the simulated camera and light "
-            "(kind = 'sim'); the gphoto2 camera and the serial light controller are not built yet"
+            f"{config.source}: camera kind {config.camera.kind!r}: this version drives only the "
+            "simulated camera (kind = 'sim'); the gphoto2 camera is not built yet"
+        )
+    if config.light.kind != "sim":
+        raise ConfigError(
+            f"{config.source}: light kind {config.light.kind!r}: the simulated camera renders "
+            "with the simulated light; use [light] kind = 'sim' (a serial light needs a real "
+            "camera)"
         )
     if scene is None:
         raise ConfigError(
@@ -179,6 +266,7 @@ def open_devices(rig: Any, scene: Path | None = None, workdir: Path | None = Non
     if loaded.camera.serial != config.camera.serial:
         loaded = _with_serial(loaded, config.camera.serial)
     bus = open_servo_bus(config)
+    light: Any = None
     try:
         emulator = bus.emulator if isinstance(bus, SimulatedServoBus) else None
         if emulator is None:
@@ -186,20 +274,24 @@ def open_devices(rig: Any, scene: Path | None = None, workdir: Path | None = Non
                 f"{config.source}: the simulated camera renders from the servo emulator; "
                 "it needs [servos] kind = 'sim'"
             )
-        light = importlib.import_module("sim.light").SimLight()
+        light = open_light(config)
         faults_mod = importlib.import_module("sim.faults")
         camera_faults = faults_mod.FaultInjector(
             [faults_mod.Fault(**f.model_dump()) for f in config.camera.faults],  # type: ignore[union-attr]
             loaded.sensor.seed,
         )
         camera = importlib.import_module("sim.camera").SimCamera(
-            loaded, rig, emulator, light, faults=camera_faults
+            loaded, rig, emulator, light.emulator, faults=camera_faults
         )
         calibration = scene_mod.true_calibration(
             loaded, config.arms.light.distance, workdir or Path(".")
         )
     except BaseException:
-        bus.close()
+        try:
+            if light is not None:
+                light.close()
+        finally:
+            bus.close()
         raise
     return Devices(bus, camera, light, True, loaded, calibration)
 

@@ -35,6 +35,12 @@ Kinds the servo emulator understands
 Kinds the simulated camera understands (device 0): ``no_file`` (the shutter
 fires but no file arrives) and ``corrupt_file`` (the file is cut short).
 
+Kinds the light-controller emulator understands (device 0, see :mod:`sim.light`):
+``drop``, ``corrupt`` (one character of the reply line changed), ``garbage``
+(a line of noise before the reply), ``delay``, and ``reset`` (at a command,
+before it runs: the controller reboots, the light goes off, the command is
+lost and a ``BOOT`` line follows).
+
 Counting: each fault sees the events of its kind for its servo (``servo=None``
 means any servo), lets the first ``after`` pass, then fires with
 ``probability`` on each, at most ``count`` times (``None``: no limit).
@@ -60,6 +66,7 @@ FAULT_KINDS = (
     "replace",
     "no_file",
     "corrupt_file",
+    "reset",
 )
 
 
