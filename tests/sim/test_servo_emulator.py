@@ -312,6 +312,7 @@ def test_hardware_error_latches_drops_torque_until_reboot(
     _, result, error = PH.read1ByteTxRx(port, 2, A["hardware_error_status"])
     assert (result, error) == (sdk.COMM_SUCCESS, 0x80)  # the alert bit
     assert write(port, 2, "torque_enable", 1) == 0x80 | 1  # refused while latched
+    emulator.reboot_s = 20.0  # emulator seconds (1 s of wall time here): long enough to see
     assert PH.reboot(port, 2) == (sdk.COMM_SUCCESS, 0x80)
     assert PH.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT  # still booting
     wait_until(lambda: not emulator.servo(2).rebooting, "servo 2 not rebooting")
