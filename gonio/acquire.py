@@ -346,23 +346,7 @@ def start(
         for item in stage.iterdir():
             os.replace(item, out / item.name)
         stage.rmdir()
-        ctx = _Context(
-            folder=out,
-            store=store,
-            rig=rig,
-            devices=devices,
-            ledger=the_ledger,
-            calibration=load_calibration(out / "calibration" / "calibration.toml"),
-            run_id=run_id,
-            serial=camera_cfg.serial,
-            sample_size_m=size_m,
-            patches=patches,
-            brackets=_brackets_from_meta(meta),
-            vias={int(k): v for k, v in meta["vias"].items()},
-            budget=budget,
-            notes=notes,
-            stop_when_converged=stop_when_converged,
-        )
+        ctx = _context(out, store, rig, devices, the_ledger, meta, notes, stop_when_converged)
     except BaseException:
         devices.close()
         if store is not None:
@@ -449,6 +433,36 @@ def _records(schedule: Schedule, plan: Any, rig: Rig) -> tuple[list[PoseRecord],
     return poses, meta
 
 
+def _context(
+    folder: Path,
+    store: RunStore,
+    rig: Rig,
+    devices: Devices,
+    ledger: ShutterLedger,
+    meta: Any,
+    notes: list[str],
+    stop_when_converged: bool,
+) -> _Context:
+    """A run's context from its folder and its store's meta: the same for start and resume."""
+    return _Context(
+        folder=folder,
+        store=store,
+        rig=rig,
+        devices=devices,
+        ledger=ledger,
+        calibration=load_calibration(folder / "calibration" / "calibration.toml"),
+        run_id=str(meta["run_id"]),
+        serial=str(meta["serial"]),
+        sample_size_m=float(meta["sample_size_m"]),
+        patches=int(meta["patches"]),
+        brackets=_brackets_from_meta(meta),
+        vias={int(k): v for k, v in meta["vias"].items()},
+        budget=meta.get("budget"),
+        notes=notes,
+        stop_when_converged=stop_when_converged,
+    )
+
+
 def _brackets_from_meta(meta: dict[str, Any]) -> dict[int, Bracket]:
     return {
         int(k): Bracket(tuple(float(t) for t in v["exposures"]), int(v["iso"]))
@@ -504,22 +518,15 @@ def resume(
         the_ledger = ShutterLedger(ledger_path(ledger if ledger is not None else meta["ledger"]))
         camera_cfg = rig.config.camera
         the_ledger.ensure_body(camera_cfg.serial, camera_cfg.rated_life, camera_cfg.shutter)
-        ctx = _Context(
-            folder=folder,
-            store=store,
-            rig=rig,
-            devices=devices,
-            ledger=the_ledger,
-            calibration=load_calibration(calibration_file),
-            run_id=str(meta["run_id"]),
-            serial=str(meta["serial"]),
-            sample_size_m=float(meta["sample_size_m"]),
-            patches=int(meta["patches"]),
-            brackets=_brackets_from_meta(meta),
-            vias={int(k): v for k, v in meta["vias"].items()},
-            budget=meta.get("budget"),
-            notes=[*meta.get("notes", []), "resumed"],
-            stop_when_converged=stop_when_converged,
+        ctx = _context(
+            folder,
+            store,
+            rig,
+            devices,
+            the_ledger,
+            meta,
+            [*meta.get("notes", []), "resumed"],
+            stop_when_converged,
         )
     except BaseException:
         devices.close()

@@ -6,8 +6,8 @@ JSON object on stdout (progress, if any, goes to stderr). A
 any other exception is a bug and keeps its traceback.
 
 Commands: ``demo``, ``models``, ``plan``, ``acquire``, ``export``,
-``shutter``, ``fit``, ``report`` and ``bench brdf|bus|plan|raw|acquire|fit``;
-``calib`` arrives with calibration.  Each command imports what it needs inside
+``shutter``, ``fit``, ``report``, ``calib geometric|radiometric|kinematic`` and
+``bench brdf|bus|plan|raw|acquire|fit``.  Each command imports what it needs inside
 its function, so ``gonio --help`` stays fast.
 """
 
@@ -1331,6 +1331,152 @@ def report_command(
         highlight=False,
         soft_wrap=True,
     )
+
+
+calib_app = typer.Typer(
+    help="Calibrate the instrument: geometric (ChArUco), radiometric (dark, flat, white).",
+    no_args_is_help=True,
+)
+app.add_typer(calib_app, name="calib")
+
+CalibRig = Annotated[Path, typer.Option(help="Rig file (configs/rigs/).")]
+CalibScene = Annotated[
+    Path | None, typer.Option(help="Scene a simulated rig photographs (configs/scenes/).")
+]
+CalibOut = Annotated[
+    Path, typer.Option("--out", help="Calibration file to write (updated when it exists).")
+]
+CalibBase = Annotated[
+    Path | None, typer.Option("--calib", help="Start from this calibration file instead.")
+]
+CalibLedger = Annotated[Path | None, typer.Option(help="Shutter ledger (SQLite) to use.")]
+
+
+def _calib_ask(message: str) -> None:
+    err.input(f"{message} ")
+
+
+def _calib_print(payload: dict[str, Any], lines: list[str], as_json: bool) -> None:
+    if as_json:
+        _emit(payload)
+        return
+    for note in payload.get("notes", []):
+        err.print(f"note: {note}", markup=False, highlight=False)
+    for line in lines:
+        out.print(line, markup=False, highlight=False, soft_wrap=True)
+    for problem in payload.get("problems", []):
+        out.print(f"  problem: {problem}", markup=False, highlight=False, soft_wrap=True)
+    verdict = "PASSES" if payload["passes"] else "DOES NOT PASS"
+    done = f"wrote {payload['out']}" if payload.get("written", True) else "nothing written"
+    out.print(f"{verdict}; {done}", markup=False, highlight=False)
+
+
+@calib_app.command("radiometric")
+def calib_radiometric(
+    rig: CalibRig,
+    out_file: CalibOut,
+    scene: CalibScene = None,
+    calib: CalibBase = None,
+    ledger: CalibLedger = None,
+    albedo: Annotated[float, typer.Option(help="The white reference's reflectance.")] = 0.99,
+    target_mm: Annotated[
+        float | None, typer.Option(help="Side of the white reference, mm (sim: the sample's).")
+    ] = None,
+    exposure: Annotated[
+        float | None, typer.Option(help="White reference exposure, s (default: metered).")
+    ] = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Dark frames, flat field, linearity and the white reference (E_ref per channel)."""
+    from calib.commands import run_radiometric
+
+    p = run_radiometric(
+        rig,
+        scene,
+        out_file,
+        calib=calib,
+        ledger=ledger,
+        albedo=albedo,
+        target_mm=target_mm,
+        exposure_s=exposure,
+        ask=_calib_ask,
+    )
+    e = ", ".join(f"{x:.6g} +- {s:.2g}" for x, s in zip(p["E_ref"], p["E_ref_sigma"], strict=True))
+    lines = [
+        f"E_ref at d_ref = {p['d_ref_m']} m: {e} (camera units; {p['white_patches']} patches)",
+        f"flat field: rms {p['flat_rms']:.4f}; dark: {p['hot_pixels']} hot pixels",
+    ]
+    if "linearity_max_deviation" in p:
+        lines.append(
+            f"linearity: largest deviation {p['linearity_max_deviation']:.3%} up to "
+            f"{p['linear_up_to']:.2f} of full scale"
+        )
+    if "truth" in p:
+        errs = ", ".join(f"{x:+.3f} %" for x in p["truth"]["E_ref_error_pct"])
+        lines.append(f"against the simulator's truth: E_ref {errs}")
+    _calib_print(p, lines, as_json)
+
+
+@calib_app.command("geometric")
+def calib_geometric(
+    rig: CalibRig,
+    out_file: CalibOut,
+    scene: CalibScene = None,
+    calib: CalibBase = None,
+    ledger: CalibLedger = None,
+    squares: Annotated[int, typer.Option(min=3, help="Board squares per side.")] = 8,
+    square_mm: Annotated[float, typer.Option(help="Board square side, mm.")] = 9.0,
+    marker_mm: Annotated[float, typer.Option(help="ArUco marker side, mm.")] = 6.5,
+    as_json: JsonFlag = False,
+) -> None:
+    """Camera intrinsics and the sample plane's pose from a ChArUco board."""
+    from calib.commands import run_geometric
+    from calib.geometric import Board
+    from gonio.errors import ConfigError
+
+    if not 0.0 < marker_mm < square_mm:
+        raise ConfigError(f"--marker-mm {marker_mm}: expected a size in (0, --square-mm)")
+    board = Board(squares=squares, square_m=square_mm * 1e-3, marker_m=marker_mm * 1e-3)
+    p = run_geometric(rig, scene, out_file, calib=calib, ledger=ledger, board=board, ask=_calib_ask)
+    lines = [
+        f"fx {p['fx']:.2f}  fy {p['fy']:.2f}  cx {p['cx']:.2f}  cy {p['cy']:.2f} photosites",
+        "distortion (k1, k2, p1, p2, k3): " + ", ".join(f"{d:.4g}" for d in p["distortion"]),
+        f"reprojection RMS {p['reprojection_rms_px']:.3f} px over {p['corners']} corners in "
+        f"{p['views_used']} views ({p['views_rejected']} without the board)",
+    ]
+    if "truth" in p:
+        errs = ", ".join(f"{k} {v:+.3f} %" for k, v in p["truth"]["error_pct"].items())
+        lines.append(f"against the simulator's truth: {errs}")
+    _calib_print(p, lines, as_json)
+
+
+@calib_app.command("kinematic")
+def calib_kinematic(
+    rig: CalibRig,
+    out_file: CalibOut,
+    scene: CalibScene = None,
+    calib: CalibBase = None,
+    ledger: CalibLedger = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Joint zero offsets from the camera poses a ChArUco board gives."""
+    from calib.commands import run_kinematic
+
+    p = run_kinematic(rig, scene, out_file, calib=calib, ledger=ledger, ask=_calib_ask)
+    lines = []
+    for name, off in p["offsets_deg"].items():
+        if off is None:
+            lines.append(f"{name}: not measured by this procedure")
+        else:
+            lines.append(
+                f"{name}: offset {off:+.4f} +- {p['sigma_deg'][name]:.4f} deg; "
+                f"rig file zero_offset_deg = {p['rig_zero_offset_deg'][name]:.4f}"
+            )
+    lines.append(
+        f"pose residual {p['residual_rms_deg']:.4f} deg, {p['residual_rms_mm']:.3f} mm RMS "
+        f"over {p['views_used']} views"
+    )
+    _calib_print(p, lines, as_json)
 
 
 def _version(value: bool) -> None:

@@ -13,11 +13,29 @@ anywhere upstream shows up as a wrong image.
 
 The camera pose is the rig's (:meth:`gonio.rig.Rig.camera_pose`) at the true
 joints: the camera looks at the sample centre with its image x axis level.
+
+Calibration targets
+-------------------
+:meth:`SimCamera.set_target` swaps what lies in front of the camera, as a lab
+technician would (the procedures of ``calib/`` call it on a simulated rig and
+ask the operator on a real one): ``"sample"`` (the scene's sample, the
+default), ``"white"`` (a Lambertian square of reflectance ``albedo`` and side
+``size_m`` in the sample's place), ``"uniform"`` (a uniform source of
+``radiance`` W m^-2 sr^-1 per channel filling the field: a flat-field light
+box), ``"cap"`` (the lens cap: dark frames) and ``"board"`` (a diffuse
+``texture`` in [0, 1], such as ``cv2.aruco.CharucoBoard.generateImage``'s,
+covering a square of side ``size_m`` on the sample plane, of reflectance
+``albedo``; with ``tilt_deg`` it lies on a wedge: its plane turned by that
+angle about the sample's y axis through the centre).  Everything else (lens,
+distortion, sensor, noise, the light's falloff) is the scene's, so a
+calibration measured from the targets can be checked against :func:`sim.scene.true_calibration`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,13 +44,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gonio import brdf
 from gonio.devices import CaptureInfo
 from gonio.dng import write_dng
-from gonio.errors import CaptureError
+from gonio.errors import CaptureError, ConfigError
 from gonio.servo_table import pulses_to_joint
 from sim.faults import FaultInjector
 from sim.light import SimLight
-from sim.render import Region, channel_map, render
+from sim.render import Region, channel_map, render, render_texture, render_uniform
 from sim.scene import Scene
 
 __all__ = ["SimCamera", "Truth"]
@@ -87,14 +106,92 @@ class SimCamera:
         self.emulator = emulator
         self.light = light
         self.serial = scene.camera.serial
-        self._rng = np.random.default_rng(scene.sensor.seed if seed is None else seed)
+        self._seed = scene.sensor.seed if seed is None else seed
         self.frames = 0
         self.last: Truth | None = None
         self.faults = faults or FaultInjector()
+        self.target: tuple[str, dict[str, Any]] = ("sample", {})
+        unknown = set(getattr(scene, "zero_offset_errors", {})) - {
+            j.name for j in rig.config.joints
+        }
+        if unknown:
+            raise ConfigError(
+                f"{scene.source}: errors.zero_offset_deg: unknown joints {sorted(unknown)}; "
+                f"accepted: {', '.join(j.name for j in rig.config.joints)}"
+            )
+
+    TARGETS = ("sample", "white", "uniform", "cap", "board")
+
+    def set_target(self, kind: str, **spec: Any) -> None:
+        """Put a calibration target in front of the camera (see the module docstring).
+
+        Raises
+        ------
+        ValueError
+            An unknown kind, or a spec it does not take.
+        """
+        needed = {
+            "sample": set(),
+            "white": {"albedo", "size_m"},
+            "uniform": {"radiance"},
+            "cap": set(),
+            "board": {"texture", "size_m", "albedo"},
+        }
+        if kind not in needed:
+            raise ValueError(f"unknown target {kind!r}; accepted: {', '.join(self.TARGETS)}")
+        optional = {"tilt_deg"} if kind == "board" else set()
+        if not needed[kind] <= set(spec) <= needed[kind] | optional:
+            raise ValueError(
+                f"target {kind!r} takes {sorted(needed[kind])} (and {sorted(optional)}), "
+                f"got {sorted(spec)}"
+            )
+        self.target = (kind, dict(spec))
+
+    def _render(self, joints: dict[str, float], output: float) -> tuple[Region, Any]:
+        kind, spec = self.target
+        if kind == "cap":
+            return Region(0, 0, 0, 0), np.zeros((0, 0))
+        if kind == "uniform":
+            return render_uniform(self.scene, tuple(spec["radiance"]))
+        arms = self.rig.forward(joints)
+        rotation, centre = self.rig.camera_pose(joints)
+        if kind == "board":
+            # on a wedge: the board's plane turned about the sample's y axis by tilt_deg
+            a = math.radians(float(spec.get("tilt_deg", 0.0)))
+            ry = np.array(
+                [[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]]
+            )
+            return render_texture(
+                self.scene,
+                ry.T @ rotation,
+                ry.T @ centre,
+                ry.T @ arms.light_pos,
+                spec["texture"],
+                float(spec["size_m"]),
+                albedo=float(spec["albedo"]),
+                light_level=output,
+            )
+        scene = self.scene
+        if kind == "white":
+            albedo = spec["albedo"]
+            scene = dataclasses.replace(
+                scene,
+                model=brdf.get("lambert"),
+                model_name="lambert",
+                options={},
+                params={"rho": tuple(albedo) if isinstance(albedo, (list, tuple)) else albedo},
+                sample_size_m=float(spec["size_m"]),
+            )
+        return render(scene, rotation, centre, arms.light_pos, light_level=output)
 
     def true_joints(self) -> dict[str, float]:
-        """The joint angles the servos' output shafts are really at, radians."""
+        """The joint angles the servos' output shafts are really at, radians.
+
+        The scene's ``zero_offset_errors`` (if any) are added: the rig's true
+        zeros differ from its file's by that much.
+        """
         out = {}
+        errors = getattr(self.scene, "zero_offset_errors", {})
         for spec in self.rig.config.joints:
             state = self.emulator.servo(spec.servo_id)
             out[spec.name] = float(
@@ -104,7 +201,7 @@ class SimCamera:
                     direction=spec.direction,
                     zero_offset=spec.zero_offset,
                 )
-            )
+            ) + float(errors.get(spec.name, 0.0))
         return out
 
     def capture(
@@ -124,11 +221,13 @@ class SimCamera:
                 f"camera {self.serial}: the shutter fired but no file arrived for {path}"
             )
         joints = self.true_joints()
-        arms = self.rig.forward(joints)
-        rotation, centre = self.rig.camera_pose(joints)
         output = self.light.output
-        region, rate = render(self.scene, rotation, centre, arms.light_pos, light_level=output)
-        raw, white = self._expose(region, rate, exposure_s, int(iso))
+        region, rate = self._render(joints, output)
+        # the noise of a frame is drawn from (seed, its file name): reproducible, different
+        # for every frame, and not restarted by a new process (a resumed run would otherwise
+        # repeat the first frames' noise exactly)
+        rng = np.random.default_rng([self._seed, zlib.crc32(Path(path).name.encode())])
+        raw, white = self._expose(region, rate, exposure_s, int(iso), rng)
         s = self.scene.sensor
         try:
             write_dng(
@@ -150,16 +249,21 @@ class SimCamera:
         return CaptureInfo(Path(path), exposure_s, int(iso), "mechanical", True)
 
     def _expose(
-        self, region: Region, rate: NDArray[np.float64], exposure_s: float, iso: int
+        self,
+        region: Region,
+        rate: NDArray[np.float64],
+        exposure_s: float,
+        iso: int,
+        rng: np.random.Generator,
     ) -> tuple[NDArray[np.uint16], int]:
         """The frame's DN and its white level (where it really clips at this ISO)."""
         c, s = self.scene.camera, self.scene.sensor
         mean = np.full((c.height, c.width), s.dark_current_e_s * exposure_s)
         mean[region.top : region.bottom, region.left : region.right] += rate * exposure_s
-        electrons = self._rng.poisson(np.minimum(mean, 4.0 * s.full_well_e)).astype(np.float64)
+        electrons = rng.poisson(np.minimum(mean, 4.0 * s.full_well_e)).astype(np.float64)
         np.minimum(electrons, s.full_well_e, out=electrons)
         if s.read_noise_e > 0:
-            electrons += self._rng.normal(0.0, s.read_noise_e, electrons.shape)
+            electrons += rng.normal(0.0, s.read_noise_e, electrons.shape)
         gain = s.gain_e_per_dn * 100.0 / iso  # electrons per DN at this ISO
         whole = Region(0, c.height, 0, c.width)
         black = np.asarray(s.black_level, dtype=np.float64)[channel_map(self.scene, whole)]

@@ -20,6 +20,9 @@ Decisions
   the sensor's.
 * Off the sample (or where a ray misses the plane) only stray light reaches the
   sensor; it is added everywhere, uniformly.
+* Calibration targets: :func:`render_texture` renders a diffuse texture (a
+  ChArUco board) on the sample plane, supersampled; :func:`render_uniform` a
+  uniform source filling the field (a flat-field light box).
 """
 
 from __future__ import annotations
@@ -33,7 +36,15 @@ from gonio import optics
 from gonio.dng import CFA_PATTERNS
 from sim.scene import Scene, intrinsics
 
-__all__ = ["Region", "channel_map", "flat_field", "region_of_interest", "render"]
+__all__ = [
+    "Region",
+    "channel_map",
+    "flat_field",
+    "region_of_interest",
+    "render",
+    "render_texture",
+    "render_uniform",
+]
 
 
 @dataclass(frozen=True)
@@ -168,3 +179,80 @@ def render(
     stray = s.stray_light * intensity[channel] / d_light**2
     rate = (radiance + stray) * resp[channel] * flat_field(scene, region)
     return region, rate
+
+
+def render_texture(
+    scene: Scene,
+    rotation: NDArray[np.float64],
+    centre: NDArray[np.float64],
+    light_pos: NDArray[np.float64],
+    texture: NDArray[np.float64],
+    size_m: float,
+    albedo: float = 0.9,
+    light_level: float = 1.0,
+    supersample: int = 3,
+) -> tuple[Region, NDArray[np.float64]]:
+    """Photoelectrons per second of a diffuse texture (a calibration board) on the sample plane.
+
+    ``texture`` (rows, cols) in [0, 1] covers the square ``|x|, |y| <= size_m / 2``
+    of the sample plane, row 0 at +y and column 0 at -x (so it reads unmirrored
+    from above); its reflectance is Lambertian, ``albedo * texture / pi``, sampled
+    bilinearly at ``supersample`` x ``supersample`` points per photosite (a
+    photosite integrates over its area: edges are anti-aliased as a lens and a
+    sensor make them).  Off the texture the plane reflects nothing; stray light,
+    vignetting and PRNU are as in :func:`render`.
+    """
+    s = scene.sensor
+    half = size_m / 2.0
+    u0, u1, v0, v1 = optics.square_roi(intrinsics(scene), rotation, centre, half, 2)
+    region = Region(v0, v1, u0, u1)
+    h, w = region.shape
+    if h <= 0 or w <= 0:
+        return region, np.zeros((max(h, 0), max(w, 0)))
+    intensity = np.asarray(scene.intensity, dtype=np.float64) * light_level
+    resp = np.asarray(s.responsivity, dtype=np.float64)
+    channel = channel_map(scene, region)
+    tex = np.asarray(texture, dtype=np.float64)
+    rows, cols = tex.shape
+    offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
+    v, u = np.mgrid[region.top : region.bottom, region.left : region.right].astype(np.float64)
+    total = np.zeros((h, w))
+    for dv in offsets:
+        for du in offsets:
+            points, valid = optics.plane_points(intrinsics(scene), rotation, centre, u + du, v + dv)
+            x, y = points[..., 0], points[..., 1]
+            inside = valid & (np.abs(x) <= half) & (np.abs(y) <= half)
+            fx = np.clip((x + half) / size_m * cols - 0.5, 0.0, cols - 1.0)
+            fy = np.clip((half - y) / size_m * rows - 0.5, 0.0, rows - 1.0)
+            j0 = np.minimum(np.floor(fx).astype(np.int64), cols - 2)
+            i0 = np.minimum(np.floor(fy).astype(np.int64), rows - 2)
+            ax, ay = fx - j0, fy - i0
+            t = (
+                tex[i0, j0] * (1 - ax) * (1 - ay)
+                + tex[i0, j0 + 1] * ax * (1 - ay)
+                + tex[i0 + 1, j0] * (1 - ax) * ay
+                + tex[i0 + 1, j0 + 1] * ax * ay
+            )
+            to_light = light_pos - points
+            d2 = np.einsum("...j,...j->...", to_light, to_light)
+            cos_i = np.clip(to_light[..., 2] / np.sqrt(d2), 0.0, 1.0)
+            value = albedo * t / np.pi * intensity[channel] * cos_i / d2
+            total += np.where(inside, value, 0.0)
+    radiance = total / supersample**2
+    d_light = float(np.linalg.norm(light_pos))
+    stray = s.stray_light * intensity[channel] / d_light**2
+    return region, (radiance + stray) * resp[channel] * flat_field(scene, region)
+
+
+def render_uniform(scene: Scene, radiance: tuple[float, ...]) -> tuple[Region, NDArray[np.float64]]:
+    """Photoelectrons per second of a uniform source filling the field (a flat-field target).
+
+    ``radiance`` per channel in W m^-2 sr^-1 (one value for all channels, or one
+    per channel); the light and the arms play no part (a light box on the lens).
+    """
+    c, s = scene.camera, scene.sensor
+    region = Region(0, c.height, 0, c.width)
+    channel = channel_map(scene, region)
+    lum = np.broadcast_to(np.asarray(radiance, dtype=np.float64), (scene.channels,))
+    resp = np.asarray(s.responsivity, dtype=np.float64)
+    return region, lum[channel] * resp[channel] * flat_field(scene, region)

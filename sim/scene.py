@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -131,12 +131,20 @@ class _SensorFile(ConfigModel):
     seed: int = Field(0, ge=0, description="an integer >= 0, seeds PRNU and noise")
 
 
+class _ErrorsFile(ConfigModel):
+    zero_offset_deg: dict[str, float] = Field(
+        default_factory=dict,
+        description="joint name -> degrees: how far each joint's true zero is from the rig file's",
+    )
+
+
 class _SceneFile(ConfigModel):
     scene: _SceneInfo = Field(description="a [scene] table with name")
     sample: _SampleFile = Field(description="a [sample] table")
     light: _LightFile = Field(description="a [light] table with intensity or spectrum")
     camera: _CameraFile = Field(description="a [camera] table")
     sensor: _SensorFile = Field(default_factory=_SensorFile, description="a [sensor] table")  # type: ignore[arg-type]
+    errors: _ErrorsFile = Field(default_factory=_ErrorsFile, description="an [errors] table")  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -202,6 +210,11 @@ class Scene:
         Lens and sensor.
     source:
         The file it came from.
+    zero_offset_errors:
+        Joint name -> radians (``[errors] zero_offset_deg``): the rig's true
+        joint angle is the one its servos' pulses give through the rig file,
+        plus this (a zero offset the rig file has wrong, for ``calib/kinematic``
+        to find).  Empty: the rig file is right.
     """
 
     name: str
@@ -215,6 +228,7 @@ class Scene:
     camera: CameraSpec
     sensor: SensorSpec
     source: Path
+    zero_offset_errors: dict[str, float] = field(default_factory=dict)
 
     @property
     def channels(self) -> int:
@@ -339,6 +353,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         camera=camera,
         sensor=sensor,
         source=path,
+        zero_offset_errors={k: math.radians(v) for k, v in f.errors.zero_offset_deg.items()},
     )
 
 

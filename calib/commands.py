@@ -1,0 +1,210 @@
+"""What ``gonio calib geometric|radiometric|kinematic`` do, behind the CLI's thin commands.
+
+Decisions
+---------
+* **One file, each procedure its part.**  ``--out CALIB.toml`` is updated in
+  place when it exists (geometric writes the intrinsics and sample pose,
+  radiometric the light reference, dark and flat; the rest is kept), so the
+  lab runs ``geometric`` then ``radiometric`` into the same file.  ``--calib``
+  names a different starting file.  With neither, a simulated rig starts from
+  its scene's true calibration (said so in the output: radiometric needs
+  intrinsics for the pixel rays); a real rig's radiometric calibration needs
+  a file with measured intrinsics.
+* The frames and the references (``dark.npy``, ``flat.npy``,
+  ``hot-pixels.npy``) go into ``CALIB.files/`` beside the file; the file
+  refers to the references by relative path.
+* On the simulated rig the payload also holds the truth and the error
+  against it (``truth``), so a run shows what it got right.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from calib.session import Session
+from gonio.calibration import Calibration, load_calibration, save_calibration
+from gonio.errors import ConfigError
+
+__all__ = ["run_geometric", "run_kinematic", "run_radiometric"]
+
+
+def _folder(out: Path) -> Path:
+    return out.with_name(out.name + ".files")
+
+
+def _base(session: Session, out: Path, calib: Path | None, notes: list[str]) -> Calibration | None:
+    if calib is not None:
+        return load_calibration(calib)
+    if out.exists():
+        notes.append(f"updating {out}")
+        return load_calibration(out)
+    if session.devices.true_calibration is not None:
+        notes.append(
+            "starting from the simulated scene's true calibration (its intrinsics give the "
+            "pixel rays; run gonio calib geometric first to measure them)"
+        )
+        return session.devices.true_calibration
+    return None
+
+
+def _check_out(out: Path) -> None:
+    if out.suffix != ".toml":
+        raise ConfigError(f"--out {out}: expected a calibration file name ending in .toml")
+    if not out.parent.is_dir():
+        raise ConfigError(f"--out {out}: the folder {out.parent} does not exist")
+
+
+def run_radiometric(
+    rig: Path,
+    scene: Path | None,
+    out: Path,
+    *,
+    calib: Path | None = None,
+    ledger: Path | None = None,
+    albedo: float = 0.99,
+    target_mm: float | None = None,
+    exposure_s: float | None = None,
+    ask: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Dark, flat, white reference and linearity into ``out``; the CLI's JSON payload."""
+    from calib import radiometric
+
+    _check_out(out)
+    if not 0.0 < albedo <= 1.0:
+        raise ConfigError(f"--albedo {albedo}: expected a reflectance in (0, 1]")
+    folder = _folder(out)
+    notes: list[str] = []
+    with Session.open(rig, scene, folder, ledger=ledger, ask=ask) as session:
+        base = _base(session, out, calib, notes)
+        if base is None:
+            raise ConfigError(
+                f"{rig}: a real rig's radiometric calibration needs the camera's intrinsics: "
+                "run gonio calib geometric --out CALIB.toml first (or pass --calib)"
+            )
+        if target_mm is not None:
+            size_m = target_mm * 1e-3
+        elif session.devices.scene is not None:
+            size_m = float(session.devices.scene.sample_size_m)
+        else:
+            raise ConfigError("--target-mm: give the white reference's side in millimetres")
+        result = radiometric.calibrate(
+            session, base, folder, albedo=albedo, size_m=size_m, exposure_s=exposure_s
+        )
+        truth = session.devices.true_calibration
+        payload = result.as_dict()
+        payload["run_id"] = session.run_id
+        payload["frames"] = session.frames
+    save_calibration(result.calibration, out)
+    payload.update(out=str(out), notes=notes)
+    if truth is not None:
+        payload["truth"] = {
+            "E_ref": list(truth.light.e_ref),
+            "E_ref_error_pct": [
+                100.0 * (m / t - 1.0)
+                for m, t in zip(result.white.e_ref, truth.light.e_ref, strict=True)
+            ],
+        }
+    return payload
+
+
+def run_geometric(
+    rig: Path,
+    scene: Path | None,
+    out: Path,
+    *,
+    calib: Path | None = None,
+    ledger: Path | None = None,
+    board: Any = None,
+    ask: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """ChArUco intrinsics and sample pose into ``out``; the CLI's JSON payload."""
+    from calib import geometric
+
+    _check_out(out)
+    folder = _folder(out)
+    notes: list[str] = []
+    with Session.open(rig, scene, folder, ledger=ledger, ask=ask) as session:
+        base: Calibration | None
+        if calib is not None:
+            base = load_calibration(calib)
+        elif out.exists():
+            base = load_calibration(out)
+            notes.append(f"updating {out}")
+        else:
+            base = session.devices.true_calibration
+            if base is not None:
+                notes.append(
+                    "light, sensor, dark and flat: the simulated scene's true ones "
+                    "(gonio calib radiometric measures them)"
+                )
+        result = geometric.calibrate(session, base, board=board)
+        truth = session.devices.true_calibration
+        payload = result.as_dict()
+        payload["run_id"] = session.run_id
+        payload["frames"] = session.frames
+    save_calibration(result.calibration, out)
+    payload.update(out=str(out), notes=notes)
+    if truth is not None:
+        t = truth.intrinsics
+        payload["truth"] = {
+            "fx": t.fx,
+            "fy": t.fy,
+            "cx": t.cx,
+            "cy": t.cy,
+            "distortion": list(t.distortion),
+            "error_pct": {
+                k: 100.0 * (getattr(result.intrinsics, k) / getattr(t, k) - 1.0)
+                for k in ("fx", "fy", "cx", "cy")
+            },
+        }
+    return payload
+
+
+def run_kinematic(
+    rig: Path,
+    scene: Path | None,
+    out: Path,
+    *,
+    calib: Path | None = None,
+    ledger: Path | None = None,
+    board: Any = None,
+    ask: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Joint zero offsets from board poses; the CLI's JSON payload.
+
+    Needs measured intrinsics (``--calib`` or an existing ``--out``; a
+    simulated rig falls back to its true ones, said so).  The offsets are not
+    written into the calibration file (it has no key for them: they belong in
+    the rig file's ``zero_offset_deg``, which the payload gives): ``out`` only
+    names the calibration to read and where the frames go (``written`` false).
+    """
+    from calib import kinematic
+
+    _check_out(out)
+    folder = _folder(out)
+    notes: list[str] = []
+    with Session.open(rig, scene, folder, ledger=ledger, ask=ask) as session:
+        base = _base(session, out, calib, notes)
+        if base is None:
+            raise ConfigError(
+                f"{rig}: the kinematic calibration needs the camera's intrinsics: run gonio calib "
+                "geometric --out CALIB.toml first (or pass --calib)"
+            )
+        result = kinematic.calibrate(session, base, board=board)
+        payload = result.as_dict()
+        payload["run_id"] = session.run_id
+        payload["frames"] = session.frames
+        errors = getattr(session.devices.scene, "zero_offset_errors", None)
+    notes.append(
+        "put rig_zero_offset_deg into the rig file's zero_offset_deg to correct the joints"
+    )
+    payload.update(out=str(out), notes=notes, written=False)
+    if errors is not None:
+        import math
+
+        payload["truth"] = {
+            "offsets_deg": {k: math.degrees(v) for k, v in errors.items()},
+        }
+    return payload

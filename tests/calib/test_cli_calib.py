@@ -1,0 +1,61 @@
+"""``gonio calib`` as a user runs it: one JSON object, or one line on stderr and exit 2."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from support.calib_rig import SCENES, fast_rig
+from support.cli import gonio
+
+from gonio.calibration import load_calibration
+
+
+def test_calib_radiometric_json_has_e_ref_and_d_ref_and_writes_the_file(tmp_path: Path) -> None:
+    out = tmp_path / "calib.toml"
+    rig = fast_rig(tmp_path)
+    done = gonio(
+        "calib", "radiometric", "--rig", rig, "--scene", SCENES / "gold.toml",
+        "--out", out, "--ledger", tmp_path / "ledger.sqlite", "--json",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    payload = json.loads(done.stdout)
+    assert payload["passes"] is True
+    assert len(payload["E_ref"]) == 3
+    assert payload["d_ref_m"] == 0.5
+    assert all(abs(e) < 1.0 for e in payload["truth"]["E_ref_error_pct"])
+    calibration = load_calibration(out)
+    assert list(calibration.light.e_ref) == payload["E_ref"]
+    assert calibration.flat is not None
+    assert calibration.flat.exists()
+    assert calibration.source == "gonio calib radiometric"
+
+
+def test_calib_with_a_bad_out_name_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    done = gonio(
+        "calib", "radiometric", "--rig", fast_rig(tmp_path), "--scene", SCENES / "gold.toml",
+        "--out", tmp_path / "calib.txt", "--ledger", tmp_path / "ledger.sqlite",
+    )  # fmt: skip
+    assert done.returncode == 2
+    assert done.stderr.strip().count("\n") == 0
+    assert "--out" in done.stderr
+    assert ".toml" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_calib_kinematic_json_has_offsets_by_joint(tmp_path: Path) -> None:
+    scene = tmp_path / "gold-offsets.toml"
+    text = (SCENES / "gold.toml").read_text()
+    scene.write_text(
+        text.replace("[sensor]", "[errors]\nzero_offset_deg = { camera_pitch = 1.5 }\n\n[sensor]")
+    )
+    done = gonio(
+        "calib", "kinematic", "--rig", fast_rig(tmp_path), "--scene", scene,
+        "--out", tmp_path / "c.toml", "--ledger", tmp_path / "ledger.sqlite", "--json",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    payload = json.loads(done.stdout)
+    assert payload["passes"] is True
+    assert abs(payload["offsets_deg"]["camera_pitch"] - 1.5) < 0.05
+    assert payload["offsets_deg"]["light_pitch"] is None
+    assert payload["written"] is False

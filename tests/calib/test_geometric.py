@@ -1,0 +1,112 @@
+"""The geometric calibration (ChArUco) on the simulated rig, where the truth is known."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from support.calib_rig import SCENES, open_session
+
+from calib import geometric
+from calib.session import Session
+from gonio.calibration import Calibration, load_calibration, save_calibration
+from gonio.errors import CaptureError
+
+#: A board that fills a wide lens's view (10 x 10 squares of 16 mm).
+BIG_BOARD = geometric.Board(
+    squares=10, square_m=0.016, marker_m=0.012, margin_m=0.006, pixels_per_square=60
+)
+
+
+def wide_scene(folder: Path) -> Path:
+    """The gold scene through an 8 mm lens with an off-centre principal point and distortion."""
+    text = (SCENES / "gold.toml").read_text()
+    text = text.replace(
+        "focal_length_mm = 20.0", "focal_length_mm = 8.0\nprincipal_point = [328.0, 232.0]"
+    ).replace(
+        "distortion = [-0.05, 0.01, 0.0, 0.0, 0.0]", "distortion = [-0.12, 0.03, 0.0, 0.0, 0.0]"
+    )
+    assert "principal_point" in text
+    assert "-0.12" in text
+    path = folder / "wide.toml"
+    path.write_text(text)
+    return path
+
+
+@dataclass(frozen=True)
+class Measured:
+    result: geometric.GeometricResult
+    truth: Calibration
+    true_poses: tuple[tuple[np.ndarray, np.ndarray], ...]
+
+
+@pytest.fixture(scope="module")
+def measured(tmp_path_factory: pytest.TempPathFactory) -> Measured:
+    folder = tmp_path_factory.mktemp("geometric")
+    with open_session(folder, wide_scene(folder)) as s:
+        truth = s.devices.true_calibration
+        assert truth is not None
+        result = geometric.calibrate(s, truth, board=BIG_BOARD)
+        poses = []
+        for view in result.views[: len(result.view_poses)]:
+            rotation, centre = s.rig.camera_pose(view.joints)
+            rvec, _ = cv2.Rodrigues(rotation.T)
+            poses.append((rvec.reshape(3), -rotation.T @ centre))
+        return Measured(result, truth, tuple(poses))
+
+
+def test_the_intrinsics_are_recovered_within_half_a_percent(measured: Measured) -> None:
+    got, true = measured.result.intrinsics, measured.truth.intrinsics
+    for name in ("fx", "fy", "cx", "cy"):
+        assert getattr(got, name) == pytest.approx(getattr(true, name), rel=0.005), name
+    assert (got.width, got.height) == (true.width, true.height)
+    # the radial term the lens really has, with its sign
+    assert got.distortion[0] == pytest.approx(true.distortion[0], abs=0.03)
+
+
+def test_the_reprojection_error_is_under_three_tenths_of_a_photosite(measured: Measured) -> None:
+    assert measured.result.reprojection_rms_px < 0.3
+    assert measured.result.passes
+    assert measured.result.rejected == 0
+
+
+def test_the_sample_plane_pose_matches_the_rig(measured: Measured) -> None:
+    # against the rig's kinematics at the joints the servos reported (backlash aside)
+    for (rvec, tvec), (true_r, true_t) in zip(
+        measured.result.view_poses, measured.true_poses, strict=True
+    ):
+        r_err = cv2.Rodrigues(cv2.Rodrigues(rvec)[0].T @ cv2.Rodrigues(true_r)[0])[0]
+        assert math.degrees(float(np.linalg.norm(r_err))) < 0.3
+        assert np.linalg.norm(tvec - true_t) < 3e-3
+
+
+def test_the_geometric_calibration_round_trips_through_its_file(
+    measured: Measured, tmp_path: Path
+) -> None:
+    path = save_calibration(measured.result.calibration, tmp_path / "calib.toml")
+    back = load_calibration(path)
+    assert back.intrinsics == measured.result.intrinsics
+    assert back.sample_pose == measured.result.sample_pose
+    assert back.source == "gonio calib geometric"
+    assert back.light == measured.truth.light  # the base's other parts are kept
+
+
+def test_a_board_that_is_not_there_is_not_found(session: Session) -> None:
+    camera = session.devices.camera
+
+    def nothing(kind: str, instruction: str, **spec: object) -> None:
+        camera.set_target("cap")  # type: ignore[attr-defined]
+
+    session.place = nothing  # type: ignore[method-assign]
+    with pytest.raises(CaptureError, match="not found in any of 3 views; is it on the sample"):
+        geometric.calibrate(session, views=geometric.VIEWS[:3], wedge_views=())
+
+
+def test_too_few_views_say_how_many_are_needed(session: Session) -> None:
+    expected = r"found in only 2 flat and 0 wedged of 2 views \(at least 4"
+    with pytest.raises(CaptureError, match=expected):
+        geometric.calibrate(session, views=geometric.VIEWS[:2], wedge_views=())

@@ -1,0 +1,61 @@
+"""The kinematic calibration on a simulated rig whose zero offsets are wrong by a few degrees."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from support.calib_rig import SCENES, open_session
+
+from calib import kinematic
+from calib.session import Session
+from gonio.errors import CaptureError, ConfigError
+from sim.scene import load_scene
+
+ERRORS = {"camera_pitch": 2.0, "camera_yaw": -3.0}
+
+
+def scene_with_offset_errors(folder: Path, errors: str) -> Path:
+    text = (SCENES / "gold.toml").read_text()
+    text = text.replace("[sensor]", f"[errors]\nzero_offset_deg = {errors}\n\n[sensor]")
+    path = folder / "gold-offsets.toml"
+    path.write_text(text)
+    return path
+
+
+def test_zero_offsets_of_a_few_degrees_are_found_within_five_hundredths(tmp_path: Path) -> None:
+    scene = scene_with_offset_errors(tmp_path, "{ camera_pitch = 2.0, camera_yaw = -3.0 }")
+    with open_session(tmp_path, scene) as s:
+        truth = s.devices.true_calibration
+        assert truth is not None
+        result = kinematic.calibrate(s, truth)
+    for name, error in ERRORS.items():
+        found = result.offsets_deg[name]
+        assert found is not None
+        assert found == pytest.approx(error, abs=0.05), name
+        assert result.zero_offset_deg[name] == pytest.approx(-error, abs=0.05)
+    assert result.offsets_deg["light_pitch"] is None  # the board cannot see the light arm
+    assert result.residual_rms_deg < 0.05
+    assert result.passes
+
+
+def test_a_rig_with_right_zeros_finds_no_offset(session: Session) -> None:
+    truth = session.devices.true_calibration
+    assert truth is not None
+    result = kinematic.calibrate(session, truth, views=kinematic.VIEWS[:5])
+    assert abs(result.offsets_deg["camera_pitch"] or 0.0) < 0.05
+    assert abs(result.offsets_deg["camera_yaw"] or 0.0) < 0.05
+
+
+def test_too_few_views_of_the_board_is_a_clear_error(session: Session) -> None:
+    truth = session.devices.true_calibration
+    assert truth is not None
+    with pytest.raises(CaptureError, match=r"found in only 3 of 3 views \(at least 4"):
+        kinematic.calibrate(session, truth, views=kinematic.VIEWS[:3])
+
+
+def test_an_offset_error_on_an_unknown_joint_is_refused(tmp_path: Path) -> None:
+    scene = scene_with_offset_errors(tmp_path, "{ elbow = 1.0 }")
+    assert load_scene(scene).zero_offset_errors  # the scene reads it; the rig refuses it
+    with pytest.raises(ConfigError, match=r"errors.zero_offset_deg: unknown joints \['elbow'\]"):
+        open_session(tmp_path, scene)
