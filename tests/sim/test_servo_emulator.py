@@ -410,7 +410,8 @@ def test_faults_with_a_probability_are_reproducible_from_the_seed() -> None:
 
 
 def test_settling_keeps_moving_set_then_lands_exactly_on_the_goal() -> None:
-    with ServoBusEmulator(ids=(1,), time_scale=10.0, settle_s=0.5, settle_noise_pulses=3.0) as emu:
+    # real time (time_scale 1): a loaded machine cannot skip past a 0.5 s settle
+    with ServoBusEmulator(ids=(1,), time_scale=1.0, settle_s=0.5, settle_noise_pulses=3.0) as emu:
         port = open_port(emu.port)
         try:
             assert write(port, 1, "profile_velocity", 10) == 0  # 10/64 pulse/ms, no ramp
