@@ -232,8 +232,26 @@ def trapezoid(t_ms: float, d: float, v_counts: int, a_counts: int) -> float:
     return d - 0.5 * a * max(2 * half - t_ms, 0.0) ** 2
 
 
+@pytest.fixture
+def slow_emulator() -> Iterator[ServoBusEmulator]:
+    """Emulator time at twice real time: a loaded machine cannot miss a whole move."""
+    with ServoBusEmulator(time_scale=2.0) as emu:
+        yield emu
+
+
 @pytest.mark.parametrize(("distance", "shape"), [(1500, "trapezoid"), (120, "triangle")])
 def test_a_move_follows_the_manuals_profile_and_ends_on_the_goal(
+    slow_emulator: ServoBusEmulator, distance: int, shape: str
+) -> None:
+    emulator = slow_emulator
+    port = open_port(emulator.port)
+    try:
+        _move_and_check(port, emulator, distance, shape)
+    finally:
+        port.closePort()
+
+
+def _move_and_check(
     port: sdk.PortHandler, emulator: ServoBusEmulator, distance: int, shape: str
 ) -> None:
     v_counts, a_counts = 100, 20
