@@ -962,7 +962,7 @@ def demo(
     rig: Annotated[Path, typer.Option(help="Simulated rig.")] = Path("configs/rigs/sim.toml"),
     ledger: Annotated[
         Path | None,
-        typer.Option(help="Shutter ledger (default: demo-runs/shutter-ledger.sqlite)."),
+        typer.Option(help="Shutter ledger (default: shutter-ledger.sqlite beside the run folder)."),
     ] = None,
     materials: Annotated[
         bool,
