@@ -34,17 +34,22 @@ def _folder(out: Path) -> Path:
     return out.with_name(out.name + ".files")
 
 
-def _base(session: Session, out: Path, calib: Path | None, notes: list[str]) -> Calibration | None:
+def _base(
+    session: Session,
+    out: Path,
+    calib: Path | None,
+    notes: list[str],
+    truth_note: str = "starting from the simulated scene's true calibration (its intrinsics "
+    "give the pixel rays; run gonio calib geometric first to measure them)",
+) -> Calibration | None:
+    """The calibration a procedure starts from: ``--calib``, an existing ``--out``, or the truth."""
     if calib is not None:
         return load_calibration(calib)
     if out.exists():
         notes.append(f"updating {out}")
         return load_calibration(out)
     if session.devices.true_calibration is not None:
-        notes.append(
-            "starting from the simulated scene's true calibration (its intrinsics give the "
-            "pixel rays; run gonio calib geometric first to measure them)"
-        )
+        notes.append(truth_note)
         return session.devices.true_calibration
     return None
 
@@ -126,19 +131,14 @@ def run_geometric(
     folder = _folder(out)
     notes: list[str] = []
     with Session.open(rig, scene, folder, ledger=ledger, ask=ask) as session:
-        base: Calibration | None
-        if calib is not None:
-            base = load_calibration(calib)
-        elif out.exists():
-            base = load_calibration(out)
-            notes.append(f"updating {out}")
-        else:
-            base = session.devices.true_calibration
-            if base is not None:
-                notes.append(
-                    "light, sensor, dark and flat: the simulated scene's true ones "
-                    "(gonio calib radiometric measures them)"
-                )
+        base = _base(
+            session,
+            out,
+            calib,
+            notes,
+            "light, sensor, dark and flat: the simulated scene's true ones "
+            "(gonio calib radiometric measures them)",
+        )
         result = geometric.calibrate(session, base, board=board)
         truth = session.devices.true_calibration
         payload = result.as_dict()
