@@ -413,9 +413,7 @@ def test_faults_with_a_probability_are_reproducible_from_the_seed() -> None:
         with ServoBusEmulator(
             ids=(1,), faults=[Fault("drop", probability=0.5, count=None)], seed=seed
         ) as emu:
-            handler = sdk.PortHandler(emu.port)
-            assert handler.openPort()
-            assert handler.setBaudRate(57600)
+            handler = open_port(emu.port)  # the patient allowance: a late reply is no drop
             try:
                 return [PH.ping(handler, 1)[1] for _ in range(12)]
             finally:
