@@ -44,16 +44,15 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import pty
 import select
 import threading
 import time
-import tty
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 from sim.faults import Fault, FaultInjector
+from sim.pty_device import PtyDevice
 
 __all__ = ["FIRMWARE", "LightControllerEmulator", "LightState", "SimLight", "checksum", "frame"]
 
@@ -109,7 +108,7 @@ class LightState:
     resets: int
 
 
-class LightControllerEmulator:
+class LightControllerEmulator(PtyDevice):
     """An LED controller answering the gonio light protocol on a pseudo-terminal.
 
     Parameters
@@ -171,31 +170,9 @@ class LightControllerEmulator:
         self._resets = 0
         self._reset_requested = threading.Event()
         self._buffer = bytearray()
-        self._master, self._slave = pty.openpty()
-        tty.setraw(self._slave)
-        os.set_blocking(self._master, False)
-        self.port: str = os.ttyname(self._slave)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._serve, name="light-emulator", daemon=True)
-        self._thread.start()
+        self._start("light-emulator")
 
     # ------------------------------------------------------------ public
-    def __enter__(self) -> LightControllerEmulator:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def close(self) -> None:
-        """Stop serving and close the pty (idempotent)."""
-        if self._stop.is_set():
-            return
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        for fd in (self._master, self._slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
-
     def now(self) -> float:
         """Emulator time in seconds."""
         return (time.monotonic() - self._wall0) * self.time_scale

@@ -56,13 +56,11 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import pty
 import random
 import select
 import termios
 import threading
 import time
-import tty
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -94,6 +92,7 @@ from sim.protocol2 import (
     crc16,
     stuff,
 )
+from sim.pty_device import PtyDevice
 
 __all__ = ["ServoBusEmulator", "ServoState"]
 
@@ -403,7 +402,7 @@ class _Servo:
         )
 
 
-class ServoBusEmulator:
+class ServoBusEmulator(PtyDevice):
     """A chain of X-series servos answering Protocol 2.0 on a pseudo-terminal.
 
     Parameters
@@ -479,31 +478,9 @@ class ServoBusEmulator:
         self.bytes_out = 0
         self._parser = PacketParser()
         self._lock = threading.RLock()
-        self._master, self._slave = pty.openpty()
-        tty.setraw(self._slave)
-        os.set_blocking(self._master, False)  # a reply nobody reads must not block the thread
-        self.port: str = os.ttyname(self._slave)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._serve, name="servo-emulator", daemon=True)
-        self._thread.start()
+        self._start("servo-emulator")
 
     # ------------------------------------------------------------ public
-    def __enter__(self) -> ServoBusEmulator:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def close(self) -> None:
-        """Stop serving and close the pty (idempotent)."""
-        if self._stop.is_set():
-            return
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        for fd in (self._master, self._slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
-
     def now(self) -> float:
         """Emulator time in seconds."""
         return self.clock.now()
