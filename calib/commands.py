@@ -4,9 +4,11 @@ Decisions
 ---------
 * **One file, each procedure its part.**  ``--out CALIB.toml`` is updated in
   place when it exists (geometric writes the intrinsics and sample pose,
-  radiometric the light reference, dark and flat; the rest is kept), so the
-  lab runs ``geometric`` then ``radiometric`` into the same file.  ``--calib``
-  names a different starting file.  With neither, a simulated rig starts from
+  kinematic the camera mount, radiometric the light reference, dark, flat,
+  hot pixels and colour matrix; the rest is kept), so the lab runs
+  ``geometric``, ``kinematic`` (the camera mount goes with the intrinsics)
+  then ``radiometric`` into the same file.  ``--calib`` names a different
+  starting file.  With neither, a simulated rig starts from
   its scene's true calibration (said so in the output: radiometric needs
   intrinsics for the pixel rays); a real rig's radiometric calibration needs
   a file with measured intrinsics.
@@ -73,7 +75,7 @@ def run_radiometric(
     exposure_s: float | None = None,
     ask: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Dark, flat, white reference and linearity into ``out``; the CLI's JSON payload."""
+    """Dark, flat, white reference, linearity and colour chart into ``out``; the CLI's payload."""
     from calib import radiometric
 
     _check_out(out)
@@ -140,6 +142,11 @@ def run_geometric(
             "(gonio calib radiometric measures them)",
         )
         result = geometric.calibrate(session, base, board=board)
+        notes.extend(result.notes)
+        notes.append(
+            "camera mount reset to 0 with the new intrinsics: run gonio calib kinematic "
+            f"--out {out} to measure the one that goes with them"
+        )
         truth = session.devices.true_calibration
         payload = result.as_dict()
         payload["run_id"] = session.run_id
@@ -172,13 +179,13 @@ def run_kinematic(
     board: Any = None,
     ask: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Joint zero offsets from board poses; the CLI's JSON payload.
+    """Joint zero offsets and the camera's mount from board poses; the CLI's JSON payload.
 
     Needs measured intrinsics (``--calib`` or an existing ``--out``; a
-    simulated rig falls back to its true ones, said so).  The offsets are not
-    written into the calibration file (it has no key for them: they belong in
-    the rig file's ``zero_offset_deg``, which the payload gives): ``out`` only
-    names the calibration to read and where the frames go (``written`` false).
+    simulated rig falls back to its true ones, said so).  The camera mount is
+    written into ``out`` (it goes with those intrinsics); the offsets are not
+    (they belong in the rig file's ``zero_offset_deg``, which the payload
+    gives as ``rig_zero_offset_deg``).
     """
     from calib import kinematic
 
@@ -200,7 +207,8 @@ def run_kinematic(
     notes.append(
         "put rig_zero_offset_deg into the rig file's zero_offset_deg to correct the joints"
     )
-    payload.update(out=str(out), notes=notes, written=False)
+    save_calibration(result.calibration, out)
+    payload.update(out=str(out), notes=notes)
     if errors is not None:
         import math
 

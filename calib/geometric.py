@@ -36,6 +36,17 @@ Decisions
   follows the rounding (a margin rounded in the image but not in the
   geometry scaled the board by 0.1 % and biased the focal length by as much).
 * Passes when the reprojection RMS is below :data:`RMS_LIMIT` photosites.
+* One sigma per intrinsic from OpenCV's ``calibrateCameraExtended`` (from
+  the corners' scatter: on the simulated 8 mm lens the focal length's error
+  was 4 of them, so they understate what corner detection's small
+  systematic errors do).  k2 is fitted only where the board's corners reach
+  :data:`K2_REACH` of the way to the image's corner: nearer the centre the
+  r^4 term is not told apart from k1's r^2 over the board and is then
+  extrapolated to the image's edge.  Otherwise it is held at 0 and k1
+  carries the radial distortion (said so in the notes).  On the gold
+  scene's 20 mm lens the board reaches 0.065 f of the image's 0.12 f: a free
+  k2 came out at -5.6 against a true 0.01 with k1 at half its value;
+  held, k1 is within 1 % of the truth.
 
 Limits
 ------
@@ -56,19 +67,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.session import Session, provenance
+from calib.session import Session, provenance, stamp
 from gonio.calibration import Calibration, Intrinsics, SamplePose
 from gonio.errors import CaptureError
 from gonio.radiometry import decode
 
-__all__ = ["VIEWS", "WEDGE_VIEWS", "Board", "GeometricResult", "View", "calibrate", "detect"]
+__all__ = [
+    "VIEWS",
+    "WEDGE_VIEWS",
+    "Board",
+    "GeometricResult",
+    "Solved",
+    "View",
+    "calibrate",
+    "detect",
+    "solve_intrinsics",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -99,6 +119,8 @@ WEDGE_DEG = 20.0
 MIN_CORNERS = 8
 MIN_VIEWS = 4
 RMS_LIMIT = 0.3
+#: k2 is fitted only when the board's corners reach this fraction of the image corner's radius.
+K2_REACH = 0.8
 
 
 @dataclass(frozen=True)
@@ -176,6 +198,8 @@ class GeometricResult:
     calibration: Calibration
     passes: bool
     problems: tuple[str, ...] = field(default=())
+    sigma: dict[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = field(default=())
 
     def as_dict(self) -> dict[str, Any]:
         i = self.intrinsics
@@ -189,6 +213,7 @@ class GeometricResult:
             "distortion": list(i.distortion),
             "width": i.width,
             "height": i.height,
+            "sigma": self.sigma,
             "reprojection_rms_px": self.reprojection_rms_px,
             "views_used": len(self.views),
             "views_rejected": self.rejected,
@@ -244,7 +269,6 @@ def calibrate(
     CaptureError
         The board was not found, or in fewer than :data:`MIN_VIEWS` views.
     """
-    import cv2
 
     board = board or Board()
     texture = board.image().astype(np.float64) / 255.0
@@ -317,26 +341,8 @@ def calibrate(
         object_points.append(obj.astype(np.float32))
         image_points.append(img.astype(np.float32))
     width, height = _sensor_size(session, found[0].file)
-    rms, matrix, dist, rvecs, tvecs = cv2.calibrateCamera(
-        object_points,
-        image_points,
-        (width, height),
-        None,
-        None,
-        flags=cv2.CALIB_FIX_K3,
-        criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12),
-    )
-    d = [float(x) for x in np.asarray(dist).reshape(-1)[:5]]
-    d += [0.0] * (5 - len(d))
-    intrinsics = Intrinsics(
-        width,
-        height,
-        float(matrix[0, 0]),
-        float(matrix[1, 1]),
-        float(matrix[0, 2]),
-        float(matrix[1, 2]),
-        (d[0], d[1], d[2], d[3], d[4]),
-    )
+    solved = solve_intrinsics(object_points, image_points, (width, height))
+    intrinsics, rms, rvecs, tvecs = solved.intrinsics, solved.rms, solved.rvecs, solved.tvecs
     flat_poses = zip(rvecs[: len(found)], tvecs[: len(found)], strict=True)
     poses = tuple(board.to_sample(r, t) for r, t in flat_poses)
     r0, t0 = poses[0]
@@ -346,6 +352,7 @@ def calibrate(
         {k: math.degrees(v) for k, v in found[0].joints.items()},
     )
     problems = []
+    notes = [solved.note] if solved.note else []
     if rms >= RMS_LIMIT:
         problems.append(
             f"reprojection RMS {rms:.3f} px is not below {RMS_LIMIT} px: check focus, motion "
@@ -364,7 +371,8 @@ def calibrate(
     calibration = base.with_(
         intrinsics=intrinsics,
         sample_pose=pose,
-        date=datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z"),
+        camera_mount=(0.0, 0.0, 0.0),  # it went with the old intrinsics: calib kinematic
+        date=stamp(),
         source=source,
         captures=captures,
     )
@@ -378,7 +386,97 @@ def calibrate(
         calibration,
         not problems,
         tuple(problems),
+        solved.sigma,
+        tuple(notes),
     )
+
+
+@dataclass(frozen=True)
+class Solved:
+    """What :func:`solve_intrinsics` found: the intrinsics, their sigmas, each view's pose."""
+
+    intrinsics: Intrinsics
+    rms: float
+    sigma: dict[str, float]
+    rvecs: tuple[FloatArray, ...]
+    tvecs: tuple[FloatArray, ...]
+    k2_held: bool
+    note: str
+
+
+def solve_intrinsics(
+    object_points: list[Any], image_points: list[Any], size: tuple[int, int]
+) -> Solved:
+    """``cv2.calibrateCameraExtended`` with k3 held, and k2 too where it is not determined.
+
+    ``size`` is (width, height) in photosites.  See the module docstring's
+    decisions for when k2 is held at 0 (:data:`K2_REACH`).
+    """
+    import cv2
+
+    width, height = size
+
+    def solve(flags: int) -> tuple[Any, ...]:
+        return cv2.calibrateCameraExtended(  # type: ignore[no-any-return]
+            object_points,
+            image_points,
+            (width, height),
+            None,
+            None,
+            flags=flags,
+            criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12),
+        )
+
+    rms, matrix, dist, rvecs, tvecs, std, *_ = solve(cv2.CALIB_FIX_K3)
+    reach = _reach(image_points, matrix)
+    corner = math.hypot(
+        max(matrix[0, 2], width - 1 - matrix[0, 2]) / matrix[0, 0],
+        max(matrix[1, 2], height - 1 - matrix[1, 2]) / matrix[1, 1],
+    )
+    held = reach < K2_REACH * corner
+    note = ""
+    if held:
+        rms, matrix, dist, rvecs, tvecs, std, *_ = solve(cv2.CALIB_FIX_K3 | cv2.CALIB_FIX_K2)
+        note = (
+            f"k2 held at 0: the board's corners reach {reach:.3f} of the focal length from the "
+            f"principal point, the image's corner {corner:.3f}: k2 would be extrapolated "
+            f"(it is fitted from {K2_REACH:.0%} of the way out); k1 carries the radial "
+            "distortion"
+        )
+    names = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2")
+    sigma = {
+        n: float(s)
+        for n, s in zip(names, std.reshape(-1), strict=False)
+        if not (held and n == "k2")
+    }
+    d = [float(x) for x in np.asarray(dist).reshape(-1)[:5]]
+    d += [0.0] * (5 - len(d))
+    intrinsics = Intrinsics(
+        width,
+        height,
+        float(matrix[0, 0]),
+        float(matrix[1, 1]),
+        float(matrix[0, 2]),
+        float(matrix[1, 2]),
+        (d[0], d[1], d[2], d[3], d[4]),
+    )
+    return Solved(
+        intrinsics,
+        float(rms),
+        sigma,
+        tuple(np.asarray(r, dtype=np.float64).reshape(3) for r in rvecs),
+        tuple(np.asarray(v, dtype=np.float64).reshape(3) for v in tvecs),
+        held,
+        note,
+    )
+
+
+def _reach(image_points: list[Any], matrix: FloatArray) -> float:
+    """The farthest detected corner from the principal point, in units of the focal length."""
+    points = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in image_points])
+    x = (points[:, 0] - matrix[0, 2]) / matrix[0, 0]
+    y = (points[:, 1] - matrix[1, 2]) / matrix[1, 1]
+    return float(np.sqrt(np.max(x * x + y * y)))
 
 
 def _sensor_size(session: Session, path: Path) -> tuple[int, int]:

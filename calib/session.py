@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import uuid
 from collections.abc import Callable, Mapping
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -41,10 +42,15 @@ from gonio.devices import CaptureInfo
 from gonio.errors import CaptureError, GonioError
 from gonio.rig import Rig
 
-__all__ = ["Session", "provenance"]
+__all__ = ["Session", "provenance", "stamp"]
 
 #: How long a settle may take beyond the planned move, seconds (wall clock).
 SETTLE_MARGIN_S = 5.0
+
+
+def stamp() -> str:
+    """Now, as the calibration file's ``date`` (UTC, seconds, ``Z``)."""
+    return datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
 
 
 def provenance(

@@ -17,7 +17,7 @@ Decisions
 ---------
 * The run folder holds everything needed to resume years later:
   ``inputs/`` (the rig, plan and scene files as run), ``calibration/`` (the
-  calibration used, with its dark and flat references), ``frames/`` (the
+  calibration used, with its dark, flat and hot-pixel references), ``frames/`` (the
   DNGs) and ``run.sqlite`` (the store: the same texts, each pose's joints,
   via-points and bracket, captures with sha256, samples).  A resume reads all
   of it from the folder, not from the original files.
@@ -26,7 +26,16 @@ Decisions
   shutter fires.  A resumed pose reuses the frames of an earlier attempt
   whose files arrived (the DNG writer renames into place, so an existing file
   is whole) and shoots only the missing ones: no actuation is spent twice on
-  the same frame of the same pose, and none on a committed pose.
+  the same frame of the same pose, and none on a committed pose.  A frame is
+  asked for as ``frames/pose-NNNNN-F.dng``; a real camera keeps its own
+  extension (``.cr2``, ``.nef``, ...) and the path it returns is what is
+  recorded (ledger, store) and decoded, and what a resume looks for.  The
+  exposure time and ISO recorded are the ones the camera reports having set
+  (for a reused frame, the ``nearest_settings`` of a camera that has them).
+* A real camera's own shutter counter, where it reports one, is compared with
+  the ledger's count at the start of every run and a disagreement noted
+  (never adopted); each actuation is counted with the shutter the camera says
+  fires (the simulated camera's is the body's default in the ledger).
 * Exposure: with a prior BRDF (``prior``), each pose gets the smallest bracket
   :class:`gonio.capture.ExposurePlanner` finds; without one, the plan's fixed
   ``frames_per_pose`` x ``exposure_s``.  For a simulated rig ``prior="scene"``
@@ -384,7 +393,7 @@ def _copy_calibration(calibration: Calibration, folder: Path) -> Calibration:
     """The calibration written into the run folder, its references copied beside it."""
     folder.mkdir(parents=True, exist_ok=True)
     changes: dict[str, Path] = {}
-    for name in ("dark", "flat"):
+    for name in ("dark", "flat", "hot_pixels"):
         source = getattr(calibration, name)
         if source is None:
             continue
@@ -625,6 +634,9 @@ def run(ctx: _Context, consumers: Sequence[Consumer], stop: StopRequest) -> str:
         simulated=devices.simulated,
         ledger=ctx.ledger.path,
     )
+    note = _counter_note(devices.camera, ctx.ledger, ctx.serial)
+    if note is not None:
+        ctx.notes.append(note)
     for consumer in consumers:
         consumer.on_start(info)
     devices.bus.torque(True)
@@ -657,6 +669,19 @@ def run(ctx: _Context, consumers: Sequence[Consumer], stop: StopRequest) -> str:
     return "complete"
 
 
+def _counter_note(camera: Any, ledger: ShutterLedger, serial: str) -> str | None:
+    """The body's own shutter counter against the ledger's, for a camera that reports one.
+
+    Only said, never adopted: the ledger stays the authority (``gonio shutter
+    set-count`` is how a user adopts a reading).
+    """
+    counter_note = getattr(camera, "counter_note", None)
+    if not callable(counter_note):
+        return None
+    note = counter_note(ledger.body(serial).actuations)
+    return None if note is None else str(note)
+
+
 def _converged(consumer: Consumer) -> bool:
     """Whether a consumer (a live fitter) says the measurement can stop."""
     should_stop = getattr(consumer, "should_stop", None)
@@ -682,25 +707,31 @@ def _pose(ctx: _Context, index: int) -> BRDFSamples | None:
     earlier = {a.frame: a for a in ctx.ledger.pose_actuations(ctx.run_id, index) if a.arrived}
     captures: list[CaptureRecord] = []
     infos: list[Any] = []
+    # a real body says which shutter fires; the simulated camera's is the ledger's default
+    shutter = None if devices.simulated else getattr(devices.camera, "shutter", None)
     for frame, exposure in enumerate(bracket.exposures):
         path = frames_dir / f"pose-{index:05d}-{frame}.dng"
         reuse = earlier.get(frame)
+        if reuse is not None and reuse.file:
+            path = path.with_suffix(Path(reuse.file).suffix)  # the camera's own extension
         if reuse is not None and path.exists():
-            infos.append(_Shot(path, exposure, bracket.iso))
+            used_s, used_iso = _settings_used(devices.camera, exposure, bracket.iso)
+            infos.append(_Shot(path, used_s, used_iso))
             captures.append(
                 CaptureRecord.from_file(
                     ctx.folder,
                     path,
                     frame=frame,
-                    exposure_s=exposure,
-                    iso=bracket.iso,
+                    exposure_s=used_s,
+                    iso=used_iso,
                     actuation_id=reuse.id,
                 )
             )
             continue
+        path = path.with_suffix(".dng")
         attempts = 1 + int(getattr(rig.config.camera, "retries", 0))
         for attempt in range(attempts):
-            trigger = ctx.ledger.trigger(ctx.serial, ctx.run_id, index, frame)
+            trigger = ctx.ledger.trigger(ctx.serial, ctx.run_id, index, frame, shutter)
             try:
                 shot = devices.camera.capture(exposure, bracket.iso, path, trigger)
                 break
@@ -731,6 +762,7 @@ def _pose(ctx: _Context, index: int) -> BRDFSamples | None:
         radiance = radiometry.radiance_from_captures(infos, ctx.calibration)
         q = {name: st.position for name, st in state.items()}
         rotation, centre = rig.camera_pose(q)
+        rotation = ctx.calibration.camera_axes(rotation)
         patches = radiometry.sample_patches(
             radiance,
             ctx.calibration,
@@ -765,6 +797,15 @@ def _lap(ctx: _Context, stage: str, since: float) -> float:
     now = time.perf_counter()
     ctx.timings[stage] += now - since
     return now
+
+
+def _settings_used(camera: Any, exposure_s: float, iso: int) -> tuple[float, int]:
+    """The exposure (s) and ISO a frame asked with these got: a real body's nearest offer."""
+    nearest = getattr(camera, "nearest_settings", None)
+    if not callable(nearest):
+        return exposure_s, iso
+    used_s, used_iso = nearest(exposure_s, iso)
+    return float(used_s), int(used_iso)
 
 
 @dataclass(frozen=True)

@@ -28,8 +28,31 @@ What it holds, and the units
 * ``dark`` and ``flat``: optional paths (relative to the calibration file) to
   a dark frame (normalised units per second) and a flat field (unit mean),
   ``.npy`` arrays at superpixel resolution.
-* ``camera_to_xyz``: 3x3 matrix from camera RGB to CIE XYZ (D65); identity
-  for a monochrome camera's single channel is not used.
+* ``camera_mount``: the camera's small rotation on its arm (a Rodrigues
+  vector, radians, in the camera frame): the camera's true axes are
+  ``R_kin @ R(camera_mount)``, ``R_kin`` the axes the rig's kinematics give
+  (:meth:`gonio.rig.Rig.camera_pose`).  ``calib/kinematic`` measures it with
+  the intrinsics it goes with: a principal point measured a few photosites
+  off (it is weakly determined with a narrow lens) tilts every pixel ray by
+  the same small angle, and the mount rotation measured through those
+  intrinsics takes that tilt back out.  :meth:`Calibration.camera_axes`
+  applies it.
+* ``hot_pixels``: optional path to a boolean ``.npy`` map at superpixel
+  resolution ((h, w), or (h, w, C) per channel), True where the dark frames
+  found a hot pixel: radiometry leaves those values out (the dark frame
+  subtracts a hot pixel's mean excess but not its extra noise, nor the
+  random telegraph jumps many of them make).
+* ``camera_to_xyz``: 3x3 matrix from *white-balanced* camera RGB to CIE XYZ.
+  White-balanced camera RGB is each channel divided by that channel's white
+  reference: a radiance divided by ``E_ref``, which for a BRDF value is the
+  value itself (its channels are already over their own irradiance), so a
+  diffuser's white-balanced RGB is its per-channel reflectance factor, BRDF
+  times pi.  The matrix maps that to the XYZ of the material under D65,
+  relative to a perfect white diffuser (Y = 1): one matrix turns BRDF samples
+  into XYZ BRDFs (:func:`gonio.radiometry.brdf_colour`), and it does not go
+  stale when the light's intensity (``E_ref``) is remeasured.  Measured from
+  a colour chart by ``gonio calib radiometric``; identity (and unused) for a
+  monochrome camera.
 * ``date``, ``source`` (``"true (simulator)"`` or the procedure that measured
   it) and ``captures``: what it came from.
 """
@@ -56,6 +79,7 @@ __all__ = [
     "SamplePose",
     "SensorModel",
     "load_calibration",
+    "rotation_matrix",
     "save_calibration",
 ]
 
@@ -148,15 +172,32 @@ class Calibration:
         (0.0, 0.0, 1.0),
     )
     sample_pose: SamplePose | None = None
+    camera_mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
     dark: Path | None = None
     flat: Path | None = None
+    hot_pixels: Path | None = None
     date: str = ""
     source: str = ""
     captures: tuple[str, ...] = ()
 
+    def camera_axes(self, rotation: np.ndarray) -> np.ndarray:
+        """The camera's true axes (columns, sample frame) from the kinematics' ``rotation``."""
+        return np.asarray(rotation, dtype=np.float64) @ rotation_matrix(self.camera_mount)
+
     def with_(self, **changes: Any) -> Calibration:
         """A copy with some fields replaced (procedures update their own part)."""
         return replace(self, **changes)
+
+
+def rotation_matrix(rvec: Sequence[float]) -> np.ndarray:
+    """The 3x3 rotation of a Rodrigues vector (axis times angle, radians), as OpenCV's."""
+    r = np.asarray(rvec, dtype=np.float64)
+    angle = float(np.linalg.norm(r))
+    k = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+    if angle < 1e-8:  # second order: exact to rounding for the mount's small angles
+        return np.eye(3) + k + 0.5 * (k @ k)
+    k /= angle
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
 
 
 # --------------------------------------------------------------------------- the file
@@ -205,8 +246,15 @@ class _CalibrationFile(ConfigModel):
         description="a 3x3 matrix, rows of three numbers",
     )
     sample_pose: _PoseFile | None = Field(None, description="a [sample_pose] table")
+    camera_mount: list[float] = Field(
+        [0.0, 0.0, 0.0],
+        min_length=3,
+        max_length=3,
+        description="a Rodrigues vector [x, y, z] in radians, the camera's rotation on its arm",
+    )
     dark: str | None = Field(None, description="a path to a .npy dark frame")
     flat: str | None = Field(None, description="a path to a .npy flat field")
+    hot_pixels: str | None = Field(None, description="a path to a .npy boolean hot-pixel map")
 
 
 def load_calibration(path: str | os.PathLike[str]) -> Calibration:
@@ -238,6 +286,7 @@ def load_calibration(path: str | os.PathLike[str]) -> Calibration:
         light=LightReference(tuple(f.light.e_ref), f.light.d_ref_m),
         sensor=SensorModel(f.sensor.iso_reference, f.sensor.gain_e, f.sensor.read_noise_e),
         camera_to_xyz=tuple(tuple(r) for r in f.camera_to_xyz),  # type: ignore[misc]
+        camera_mount=tuple(f.camera_mount),  # type: ignore[arg-type]
         sample_pose=None
         if f.sample_pose is None
         else SamplePose(
@@ -247,6 +296,7 @@ def load_calibration(path: str | os.PathLike[str]) -> Calibration:
         ),
         dark=None if f.dark is None else base / f.dark,
         flat=None if f.flat is None else base / f.flat,
+        hot_pixels=None if f.hot_pixels is None else base / f.hot_pixels,
         date=f.date,
         source=f.source,
         captures=tuple(f.captures),
@@ -284,11 +334,14 @@ def save_calibration(calibration: Calibration, path: str | os.PathLike[str]) -> 
         "source": c.source,
         "captures": list(c.captures),
         "camera_to_xyz": [list(map(float, r)) for r in c.camera_to_xyz],
+        "camera_mount": [float(x) for x in c.camera_mount],
     }
     if c.dark is not None:
         top["dark"] = os.path.relpath(c.dark, path.parent)
     if c.flat is not None:
         top["flat"] = os.path.relpath(c.flat, path.parent)
+    if c.hot_pixels is not None:
+        top["hot_pixels"] = os.path.relpath(c.hot_pixels, path.parent)
     lines = ["# gonio calibration", *[f"{k} = {_toml_value(v)}" for k, v in top.items()], ""]
     i = c.intrinsics
     lines += _table(

@@ -1334,7 +1334,8 @@ def report_command(
 
 
 calib_app = typer.Typer(
-    help="Calibrate the instrument: geometric (ChArUco), radiometric (dark, flat, white).",
+    help="Calibrate the instrument, in this order: geometric (ChArUco), kinematic (zero offsets, "
+    "camera mount), radiometric (dark, flat, white reference, colour chart).",
     no_args_is_help=True,
 )
 app.add_typer(calib_app, name="calib")
@@ -1411,6 +1412,15 @@ def calib_radiometric(
             f"linearity: largest deviation {p['linearity_max_deviation']:.3%} up to "
             f"{p['linear_up_to']:.2f} of full scale"
         )
+    if p.get("camera_to_xyz") is None:
+        lines.append(f"colour: {p['colour_stage']}")
+    else:
+        rows = "; ".join(" ".join(f"{v:.4f}" for v in row) for row in p["camera_to_xyz"])
+        lines.append(
+            f"colour ({p['colour_stage']}): camera_to_xyz (white-balanced camera RGB -> XYZ, "
+            f"D65) = [{rows}]; CIE 2000 difference mean {p['colour_delta_e_mean']:.2f}, max "
+            f"{p['colour_delta_e_max']:.2f} (limit: mean {p['colour_delta_e_limit']:g})"
+        )
     if "truth" in p:
         errs = ", ".join(f"{x:+.3f} %" for x in p["truth"]["E_ref_error_pct"])
         lines.append(f"against the simulator's truth: E_ref {errs}")
@@ -1441,6 +1451,7 @@ def calib_geometric(
     lines = [
         f"fx {p['fx']:.2f}  fy {p['fy']:.2f}  cx {p['cx']:.2f}  cy {p['cy']:.2f} photosites",
         "distortion (k1, k2, p1, p2, k3): " + ", ".join(f"{d:.4g}" for d in p["distortion"]),
+        "one sigma: " + ", ".join(f"{k} {v:.3g}" for k, v in p["sigma"].items()),
         f"reprojection RMS {p['reprojection_rms_px']:.3f} px over {p['corners']} corners in "
         f"{p['views_used']} views ({p['views_rejected']} without the board)",
     ]
@@ -1459,7 +1470,7 @@ def calib_kinematic(
     ledger: CalibLedger = None,
     as_json: JsonFlag = False,
 ) -> None:
-    """Joint zero offsets from the camera poses a ChArUco board gives."""
+    """Joint zero offsets and the camera's mount from the camera poses a ChArUco board gives."""
     from calib.commands import run_kinematic
 
     p = run_kinematic(rig, scene, out_file, calib=calib, ledger=ledger, ask=_calib_ask)
@@ -1472,6 +1483,11 @@ def calib_kinematic(
                 f"{name}: offset {off:+.4f} +- {p['sigma_deg'][name]:.4f} deg; "
                 f"rig file zero_offset_deg = {p['rig_zero_offset_deg'][name]:.4f}"
             )
+    mount = ", ".join(
+        f"{m:+.4f} +- {s:.4f}"
+        for m, s in zip(p["camera_mount_deg"], p["camera_mount_sigma_deg"], strict=True)
+    )
+    lines.append(f"camera mount (rotation about the camera's x, y, z): {mount} deg")
     lines.append(
         f"pose residual {p['residual_rms_deg']:.4f} deg, {p['residual_rms_mm']:.3f} mm RMS "
         f"over {p['views_used']} views"

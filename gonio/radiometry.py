@@ -15,13 +15,17 @@ The stages
    :class:`Radiance`: exposure-normalised, dark-subtracted and flat-divided
    *camera units* (normalised signal per second of exposure at the reference
    ISO, see :mod:`gonio.calibration`), merged with inverse-variance weights,
-   with a one-sigma uncertainty per pixel.
+   with a one-sigma uncertainty per pixel.  :func:`radiance_from_captures`
+   then leaves out the calibration's hot pixels (:func:`mask_pixels`).
 3. :func:`patch_samples` divides the sample square into a grid of patches and
    turns each patch into one BRDF sample, f = L / E_i, with its own near-field
    directions.  :func:`sample_patches` does the geometry for a camera pose.
-4. :func:`convert_colour` takes camera RGB to CIE XYZ or linear sRGB through
-   colour-science with the calibration's matrix.  BRDF samples stay in camera
-   channels (E_ref is measured in them); colour is for images and reports.
+4. :func:`convert_colour` takes camera RGB radiance to CIE XYZ or linear
+   sRGB through colour-science with the calibration's matrix, after white
+   balance (each channel divided by its ``E_ref``); :func:`brdf_colour` does
+   the same for BRDF values, which are white-balanced already.  BRDF samples
+   stay in camera channels (E_ref is measured in them); colour is for images
+   and reports.
 
 Decisions
 ---------
@@ -135,12 +139,15 @@ __all__ = [
     "LinearImage",
     "Patches",
     "Radiance",
+    "brdf_colour",
     "colour_matrix",
     "convert_colour",
     "decode",
     "divide_flat",
     "exposure_scale",
+    "load_hot_pixels",
     "load_references",
+    "mask_pixels",
     "merge_bracket",
     "normalise_exposure",
     "patch_samples",
@@ -945,7 +952,7 @@ def radiance_from_captures(
     demosaic: bool = False,
     saturation: float = SATURATION,
 ) -> Radiance:
-    """Decode the frames of one pose and merge them (dark and flat from the calibration).
+    """Decode one pose's frames and merge them (dark, flat, hot pixels from the calibration).
 
     Raises
     ------
@@ -969,7 +976,51 @@ def radiance_from_captures(
     dark, flat = (None, None)
     if calibration.dark is not None or calibration.flat is not None:
         dark, flat = load_references(calibration, first.shape, len(first.channels))
-    return merge_bracket(frames, calibration.sensor, dark=dark, flat=flat)
+    radiance = merge_bracket(frames, calibration.sensor, dark=dark, flat=flat)
+    if calibration.hot_pixels is None:
+        return radiance
+    return mask_pixels(radiance, load_hot_pixels(calibration, first.shape, len(first.channels)))
+
+
+def load_hot_pixels(calibration: Calibration, shape: tuple[int, int], channels: int) -> BoolArray:
+    """The calibration's hot-pixel map, (h, w, C), checked against an image of ``shape``.
+
+    Raises
+    ------
+    ConfigError
+        The file is unreadable, not boolean, or of another shape than (h, w) or (h, w, C).
+    """
+    file = calibration.hot_pixels
+    if file is None:
+        return np.zeros((*shape, channels), dtype=np.bool_)
+    try:
+        array = np.load(file, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{file}: cannot read the calibration's hot-pixel map ({exc})") from None
+    if array.shape not in (shape, (*shape, channels)) or array.dtype != np.bool_:
+        raise ConfigError(
+            f"{file}: calibration hot-pixel map is {array.dtype} of shape {array.shape}; "
+            f"accepted: booleans of shape {shape} or {(*shape, channels)}"
+        )
+    if array.ndim == 2:
+        array = np.repeat(array[..., None], channels, axis=-1)
+    return array
+
+
+def mask_pixels(radiance: Radiance, bad: ArrayLike) -> Radiance:
+    """``radiance`` with the values where ``bad`` is True left out (not valid, 0)."""
+    drop = np.broadcast_to(np.asarray(bad, dtype=np.bool_), radiance.valid.shape)
+    keep = radiance.valid & ~drop
+    return Radiance(
+        _readonly(np.where(keep, radiance.value, 0.0)),
+        _readonly(np.where(keep, radiance.sigma, 0.0)),
+        _readonly(keep),
+        _readonly(np.where(keep, radiance.frames, 0).astype(np.uint8)),
+        radiance.channels,
+        radiance.binning,
+        radiance.files,
+        radiance.cfa,
+    )
 
 
 def _ei(capture: Capture) -> tuple[float, float]:
@@ -993,10 +1044,14 @@ def _colour() -> Any:
 
 
 def colour_matrix(calibration: Calibration, space: ColourSpace = "xyz") -> FloatArray:
-    """The 3x3 matrix from camera RGB to ``space`` ("xyz": CIE XYZ; "srgb": linear sRGB, D65).
+    """The 3x3 matrix from white-balanced camera RGB to ``space``.
 
-    Camera RGB to XYZ is the calibration's ``camera_to_xyz``; XYZ to linear
-    sRGB is colour-science's, with no chromatic adaptation (both are D65).
+    ``space`` is "xyz" (CIE XYZ under D65, a perfect white diffuser at Y = 1)
+    or "srgb" (linear sRGB, D65).  White-balanced camera RGB is each channel
+    divided by that channel's white reference: a BRDF value times pi for a
+    diffuser (see :class:`gonio.calibration.Calibration`).  Camera RGB to
+    XYZ is the calibration's ``camera_to_xyz``; XYZ to linear sRGB is
+    colour-science's, with no chromatic adaptation (both are D65).
     """
     m = np.asarray(calibration.camera_to_xyz, dtype=np.float64)
     if space == "xyz":
@@ -1015,22 +1070,36 @@ def convert_colour(
 ) -> Radiance:
     """Camera RGB radiance in CIE XYZ or linear sRGB, sigma propagated (channels independent).
 
+    Each camera channel is first divided by the calibration's ``E_ref`` of
+    that channel: ``radiance / E_ref`` is the white-balanced signal (1/sr),
+    the radiance relative to the irradiance ``E_ref`` (at ``d_ref``, normal
+    incidence).  The result is in those same BRDF-like units: relative to a
+    perfect white diffuser's reflectance under ``E_ref``, so a perfect white
+    diffuser lit by ``E_ref`` (radiance ``E_ref / pi`` in every channel)
+    gives ``camera_to_xyz @ (1, 1, 1) / pi``, the D65 white point over pi
+    for a matrix that keeps white.
+
     A pixel is valid in the result only where all three camera channels were.
 
     Raises
     ------
     DataError
-        The radiance is not camera RGB (e.g. monochrome).
+        The radiance is not camera RGB (e.g. monochrome), or E_ref is not three channels.
     """
     if radiance.channels != _RGB:
         raise DataError(
             f"colour conversion needs camera RGB channels ('r', 'g', 'b'), got {radiance.channels}"
         )
+    e_ref = np.asarray(calibration.light.e_ref, dtype=np.float64)
+    if e_ref.shape != (3,):
+        raise DataError(f"colour conversion needs E_ref per camera channel (got {e_ref.size})")
     m = colour_matrix(calibration, space)
     colour = _colour()
     valid = np.broadcast_to(np.all(radiance.valid, axis=-1, keepdims=True), radiance.valid.shape)
-    value = np.where(valid, colour.algebra.vecmul(m, radiance.value), 0.0)
-    variance = colour.algebra.vecmul(m * m, radiance.sigma * radiance.sigma)
+    balanced = radiance.value / e_ref
+    balanced_sigma = radiance.sigma / e_ref
+    value = np.where(valid, colour.algebra.vecmul(m, balanced), 0.0)
+    variance = colour.algebra.vecmul(m * m, balanced_sigma * balanced_sigma)
     sigma = np.where(valid, np.sqrt(np.maximum(variance, 0.0)), 0.0)
     frames = np.where(valid, radiance.frames.min(axis=-1, keepdims=True), 0).astype(np.uint8)
     return Radiance(
@@ -1042,6 +1111,28 @@ def convert_colour(
         radiance.binning,
         radiance.files,
     )
+
+
+def brdf_colour(
+    value: ArrayLike, calibration: Calibration, space: ColourSpace = "xyz"
+) -> FloatArray:
+    """(N, 3) BRDF values in camera channels (1/sr) -> the same BRDFs in XYZ or linear sRGB.
+
+    A BRDF value is white-balanced already (each channel's radiance over that
+    channel's irradiance), so this is the calibration's matrix alone: a
+    perfect white diffuser (1/pi in every channel) gives the D65 white point
+    over pi.  The samples' sigma (channels independent) converts as
+    ``sqrt(sigma**2 @ (M**2).T)`` with ``M = colour_matrix(calibration, space)``.
+
+    Raises
+    ------
+    DataError
+        ``value`` is not (N, 3).
+    """
+    f = np.asarray(value, dtype=np.float64)
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise DataError(f"BRDF colour needs (N, 3) camera RGB values, got shape {f.shape}")
+    return f @ colour_matrix(calibration, space).T
 
 
 # --------------------------------------------------------------------------- patches

@@ -26,9 +26,18 @@ box), ``"cap"`` (the lens cap: dark frames) and ``"board"`` (a diffuse
 ``texture`` in [0, 1], such as ``cv2.aruco.CharucoBoard.generateImage``'s,
 covering a square of side ``size_m`` on the sample plane, of reflectance
 ``albedo``; with ``tilt_deg`` it lies on a wedge: its plane turned by that
-angle about the sample's y axis through the centre).  Everything else (lens,
-distortion, sensor, noise, the light's falloff) is the scene's, so a
-calibration measured from the targets can be checked against :func:`sim.scene.true_calibration`.
+angle about the sample's y axis through the centre) and ``"chart"`` (a
+colour chart flat on the sample plane: square Lambertian patches of side
+``patch_m`` centred at ``centres_m`` (N, 2) sample-plane (x, y) metres, each
+of spectral reflectance factor ``reflectance`` (N, W) at ``wavelengths_nm``
+(W,), black (reflectance 0) between and around them; each channel reflects
+the patch's :func:`sim.scene.channel_albedo` under the scene's light
+spectrum, so a white of reflectance 1 reads 1 in every channel after white
+balance).  The procedure that places a target says what it is (the board's
+image, the chart's layout and spectra): the simulator knows no calibration
+target's design.  Everything else (lens, distortion, sensor, noise, the
+light's falloff) is the scene's, so a calibration measured from the targets
+can be checked against :func:`sim.scene.true_calibration`.
 """
 
 from __future__ import annotations
@@ -52,7 +61,7 @@ from gonio.servo_table import pulses_to_joint
 from sim.faults import FaultInjector
 from sim.light import SimLight
 from sim.render import Region, channel_map, render, render_texture, render_uniform
-from sim.scene import Scene
+from sim.scene import Scene, channel_albedo
 
 __all__ = ["SimCamera", "Truth"]
 
@@ -120,7 +129,9 @@ class SimCamera:
                 f"accepted: {', '.join(j.name for j in rig.config.joints)}"
             )
 
-    TARGETS = ("sample", "white", "uniform", "cap", "board")
+    TARGETS = ("sample", "white", "uniform", "cap", "board", "chart")
+    #: Texels of a chart's texture along a patch's side (bilinear sampling blurs one texel).
+    CHART_TEXELS_PER_PATCH = 32
 
     def set_target(self, kind: str, **spec: Any) -> None:
         """Put a calibration target in front of the camera (see the module docstring).
@@ -136,6 +147,7 @@ class SimCamera:
             "uniform": {"radiance"},
             "cap": set(),
             "board": {"texture", "size_m", "albedo"},
+            "chart": {"centres_m", "patch_m", "reflectance", "wavelengths_nm"},
         }
         if kind not in needed:
             raise ValueError(f"unknown target {kind!r}; accepted: {', '.join(self.TARGETS)}")
@@ -145,7 +157,34 @@ class SimCamera:
                 f"target {kind!r} takes {sorted(needed[kind])} (and {sorted(optional)}), "
                 f"got {sorted(spec)}"
             )
+        if kind == "chart":
+            spec = {"texture": self._chart_texture(**spec), "size_m": self._chart_size(**spec)}
         self.target = (kind, dict(spec))
+
+    @staticmethod
+    def _chart_size(centres_m: Any, patch_m: float, **_: Any) -> float:
+        """The side of the square centred on the sample that holds every patch, metres."""
+        return 2.0 * (float(np.abs(np.asarray(centres_m, dtype=np.float64)).max()) + patch_m / 2)
+
+    def _chart_texture(
+        self, centres_m: Any, patch_m: float, reflectance: Any, wavelengths_nm: Any
+    ) -> NDArray[np.float64]:
+        """(n, n, C) per-channel albedo of a chart (render_texture's layout: row 0 at +y)."""
+        centres = np.asarray(centres_m, dtype=np.float64)
+        albedo = channel_albedo(self.scene, np.asarray(reflectance), np.asarray(wavelengths_nm))
+        if centres.ndim != 2 or centres.shape[1] != 2 or len(centres) != len(albedo):
+            raise ValueError(
+                f"chart: centres_m {centres.shape} must be (N, 2) for {len(albedo)} reflectances"
+            )
+        size = self._chart_size(centres, patch_m)
+        n = math.ceil(size / patch_m * self.CHART_TEXELS_PER_PATCH)
+        along = (np.arange(n) + 0.5) * (size / n) - size / 2
+        x, y = along[None, :], -along[:, None]  # column j at x, row i at y (row 0 at +y)
+        texture = np.zeros((n, n, self.scene.channels))
+        for (cx, cy), a in zip(centres, albedo, strict=True):
+            inside = (np.abs(x - cx) <= patch_m / 2) & (np.abs(y - cy) <= patch_m / 2)
+            texture[inside] = a
+        return texture
 
     def _render(self, joints: dict[str, float], output: float) -> tuple[Region, Any]:
         kind, spec = self.target
@@ -155,6 +194,17 @@ class SimCamera:
             return render_uniform(self.scene, tuple(spec["radiance"]))
         arms = self.rig.forward(joints)
         rotation, centre = self.rig.camera_pose(joints)
+        if kind == "chart":
+            return render_texture(
+                self.scene,
+                rotation,
+                centre,
+                arms.light_pos,
+                spec["texture"],
+                spec["size_m"],
+                albedo=1.0,
+                light_level=output,
+            )
         if kind == "board":
             # on a wedge: the board's plane turned about the sample's y axis by tilt_deg
             a = math.radians(float(spec.get("tilt_deg", 0.0)))

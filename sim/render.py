@@ -194,9 +194,11 @@ def render_texture(
 ) -> tuple[Region, NDArray[np.float64]]:
     """Photoelectrons per second of a diffuse texture (a calibration board) on the sample plane.
 
-    ``texture`` (rows, cols) in [0, 1] covers the square ``|x|, |y| <= size_m / 2``
+    ``texture`` (rows, cols) in [0, 1], or (rows, cols, C) with one plane per
+    channel (a colour chart), covers the square ``|x|, |y| <= size_m / 2``
     of the sample plane, row 0 at +y and column 0 at -x (so it reads unmirrored
-    from above); its reflectance is Lambertian, ``albedo * texture / pi``, sampled
+    from above); its reflectance is Lambertian, ``albedo * texture / pi`` (each
+    photosite reads its own channel's plane), sampled
     bilinearly at ``supersample`` x ``supersample`` points per photosite (a
     photosite integrates over its area: edges are anti-aliased as a lens and a
     sensor make them).  Off the texture the plane reflects nothing; stray light,
@@ -213,7 +215,12 @@ def render_texture(
     resp = np.asarray(s.responsivity, dtype=np.float64)
     channel = channel_map(scene, region)
     tex = np.asarray(texture, dtype=np.float64)
-    rows, cols = tex.shape
+    rows, cols = tex.shape[:2]
+    if tex.ndim == 3 and tex.shape[2] != scene.channels:
+        raise ValueError(
+            f"a texture with {tex.shape[2]} channel planes for a camera of {scene.channels}"
+        )
+    planes = channel if tex.ndim == 3 else ...  # a per-channel texture: each photosite its own
     offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
     v, u = np.mgrid[region.top : region.bottom, region.left : region.right].astype(np.float64)
     total = np.zeros((h, w))
@@ -228,10 +235,10 @@ def render_texture(
             i0 = np.minimum(np.floor(fy).astype(np.int64), rows - 2)
             ax, ay = fx - j0, fy - i0
             t = (
-                tex[i0, j0] * (1 - ax) * (1 - ay)
-                + tex[i0, j0 + 1] * ax * (1 - ay)
-                + tex[i0 + 1, j0] * (1 - ax) * ay
-                + tex[i0 + 1, j0 + 1] * ax * ay
+                tex[i0, j0, planes] * (1 - ax) * (1 - ay)
+                + tex[i0, j0 + 1, planes] * ax * (1 - ay)
+                + tex[i0 + 1, j0, planes] * (1 - ax) * ay
+                + tex[i0 + 1, j0 + 1, planes] * ax * ay
             )
             to_light = light_pos - points
             d2 = np.einsum("...j,...j->...", to_light, to_light)

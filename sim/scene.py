@@ -11,7 +11,12 @@ Units and model
 * The light is a point source of radiant intensity ``I`` per channel (W/sr),
   either given per channel or computed from an illuminant spectrum (a
   colour-science name such as ``"D65"``) through the camera's channel
-  sensitivities.  Irradiance at a point of the sample: ``I cos theta_i / d^2``.
+  sensitivities (:func:`channel_sensitivities`: Gaussians of
+  :data:`SENSITIVITY_SIGMA_NM` about ``camera.sensitivity_nm``).  Irradiance
+  at a point of the sample: ``I cos theta_i / d^2``.  The scene keeps the
+  spectrum's shape (``"E"``, equal energy, for per-channel intensities) and
+  the sensitivities, so a spectral target (a colour chart) reflects per
+  channel what :func:`channel_albedo` says.
 * Radiance leaving the sample towards the camera: ``L = f_r(w_i, w_o) E`` plus
   the scene's stray radiance (uniform, a fixed fraction of the light's
   intensity over the square of its arm length: light scattered by the room).
@@ -45,7 +50,16 @@ from gonio.calibration import Calibration, Intrinsics, LightReference, SensorMod
 from gonio.config import ConfigModel, config_error, load_toml, validate
 from gonio.errors import ConfigError, ModelError
 
-__all__ = ["CameraSpec", "Scene", "SensorSpec", "load_scene", "true_calibration"]
+__all__ = [
+    "CameraSpec",
+    "Scene",
+    "SensorSpec",
+    "channel_albedo",
+    "channel_sensitivities",
+    "illuminant_spectrum",
+    "load_scene",
+    "true_calibration",
+]
 
 CFA = Literal["RGGB", "BGGR", "GRBG", "GBRG", "mono"]
 
@@ -215,6 +229,15 @@ class Scene:
         joint angle is the one its servos' pulses give through the rig file,
         plus this (a zero offset the rig file has wrong, for ``calib/kinematic``
         to find).  Empty: the rig file is right.
+    light_spectrum:
+        The light's spectral shape: the colour-science illuminant of
+        ``light.spectrum``, or ``"E"`` (equal energy) when the file gives
+        per-channel intensities.  Only a spectral target (a colour chart)
+        needs it: :func:`channel_albedo`.
+    sensitivity_nm:
+        Each channel's sensitivity peak, nm (``camera.sensitivity_nm``;
+        :data:`MONO_PEAK_NM` for a monochrome sensor), the curves of
+        :func:`channel_sensitivities`.
     """
 
     name: str
@@ -229,36 +252,103 @@ class Scene:
     sensor: SensorSpec
     source: Path
     zero_offset_errors: dict[str, float] = field(default_factory=dict)
+    light_spectrum: str = "E"
+    sensitivity_nm: tuple[float, ...] = (600.0, 540.0, 460.0)
 
     @property
     def channels(self) -> int:
         return self.camera.channels
 
 
-def _spectrum_intensity(name: str, power: float, peaks: list[float], path: Path) -> list[float]:
-    """Per-channel intensity: an illuminant spectrum through Gaussian channel sensitivities.
+#: The wavelengths of the simulated camera's spectral model, nm (colour-science's 5 nm grid).
+WAVELENGTHS_NM = np.arange(380.0, 781.0, 5.0)
+#: Standard deviation of each channel's Gaussian spectral sensitivity, nm.
+SENSITIVITY_SIGMA_NM = 30.0
+#: The peak of a monochrome sensor's sensitivity, nm.
+MONO_PEAK_NM = 550.0
 
-    Scaled so that an equal-energy spectrum of ``power`` W/sr gives each channel about that.
-    """
+
+def _colour() -> Any:
     with warnings.catch_warnings():  # colour-science's note that plotting needs matplotlib
         warnings.simplefilter("ignore")
         import colour
+    return colour
 
+
+def channel_sensitivities(peaks_nm: tuple[float, ...] | list[float]) -> np.ndarray:
+    """(C, W) relative spectral sensitivity of each channel at :data:`WAVELENGTHS_NM`.
+
+    A Gaussian of standard deviation :data:`SENSITIVITY_SIGMA_NM` about each
+    peak (nm), 1 at the peak.
+    """
+    peaks = np.asarray(peaks_nm, dtype=np.float64)[:, None]
+    return np.exp(-0.5 * ((WAVELENGTHS_NM[None, :] - peaks) / SENSITIVITY_SIGMA_NM) ** 2)
+
+
+def illuminant_spectrum(name: str, path: Path | None = None) -> np.ndarray:
+    """(W,) colour-science's illuminant ``name`` at :data:`WAVELENGTHS_NM`, relative units.
+
+    Raises
+    ------
+    ConfigError
+        An unknown illuminant (naming ``path``, the scene file, when given).
+    """
+    colour = _colour()
     try:
         sd = colour.SDS_ILLUMINANTS[name]
     except KeyError:
         known = ", ".join(sorted(k for k in colour.SDS_ILLUMINANTS if len(k) <= 4)[:12])
-        raise ConfigError(
-            f"{path}: light.spectrum: unknown illuminant {name!r}; accepted e.g. {known}"
-        ) from None
-    wl = np.arange(380.0, 781.0, 5.0)
-    values = sd.copy().align(colour.SpectralShape(380, 780, 5)).values
+        where = f"{path}: light.spectrum: " if path is not None else ""
+        raise ConfigError(f"{where}unknown illuminant {name!r}; accepted e.g. {known}") from None
+    shape = colour.SpectralShape(WAVELENGTHS_NM[0], WAVELENGTHS_NM[-1], 5)
+    return np.asarray(sd.copy().align(shape).values, dtype=np.float64)
+
+
+def _spectrum_intensity(name: str, power: float, peaks: list[float], path: Path) -> list[float]:
+    """Per-channel intensity: an illuminant spectrum through the channel sensitivities.
+
+    Scaled so that an equal-energy spectrum of ``power`` W/sr gives each channel about that.
+    """
+    wl = WAVELENGTHS_NM
+    values = illuminant_spectrum(name, path)
     values = values / np.trapezoid(values, wl)  # unit total power
-    out = []
-    for peak in peaks:
-        sens = np.exp(-0.5 * ((wl - peak) / 30.0) ** 2)
-        out.append(float(power * np.trapezoid(values * sens, wl) / np.trapezoid(sens, wl) * 400.0))
-    return out
+    sens = channel_sensitivities(peaks)
+    weighted = np.trapezoid(values[None, :] * sens, wl, axis=-1) / np.trapezoid(sens, wl, axis=-1)
+    return [float(power * w * 400.0) for w in weighted]
+
+
+def channel_albedo(
+    scene: Scene, reflectance: np.ndarray, wavelengths_nm: np.ndarray | None = None
+) -> np.ndarray:
+    """(..., C) what a diffuser of spectral reflectance factor ``reflectance`` reflects per channel.
+
+    ``integral S(l) rho(l) s_c(l) dl / integral S(l) s_c(l) dl`` with ``S`` the
+    scene's light spectrum (:attr:`Scene.light_spectrum`) and ``s_c`` the
+    channel sensitivities (:func:`channel_sensitivities`): a white of
+    reflectance 1 gives 1 in every channel.  ``reflectance`` (..., W) is
+    sampled at ``wavelengths_nm`` (default :data:`WAVELENGTHS_NM`; others are
+    interpolated linearly, 0 outside their range).
+    """
+    rho = np.asarray(reflectance, dtype=np.float64)
+    if wavelengths_nm is not None:
+        wl = np.asarray(wavelengths_nm, dtype=np.float64)
+        if wl.shape != rho.shape[-1:]:
+            raise ValueError(
+                f"reflectance has {rho.shape[-1]} wavelengths, wavelengths_nm {wl.shape}"
+            )
+        if not np.array_equal(wl, WAVELENGTHS_NM):
+            flat = rho.reshape(-1, wl.size)
+            rho = np.stack(
+                [np.interp(WAVELENGTHS_NM, wl, r, left=0.0, right=0.0) for r in flat]
+            ).reshape((*rho.shape[:-1], WAVELENGTHS_NM.size))
+    elif rho.shape[-1] != WAVELENGTHS_NM.size:
+        raise ValueError(f"reflectance must have {WAVELENGTHS_NM.size} wavelengths (380-780 nm)")
+    weight = illuminant_spectrum(scene.light_spectrum)[None, :] * channel_sensitivities(
+        scene.sensitivity_nm
+    )  # (C, W)
+    return np.trapezoid(rho[..., None, :] * weight, WAVELENGTHS_NM, axis=-1) / np.trapezoid(
+        weight, WAVELENGTHS_NM, axis=-1
+    )
 
 
 def _per_channel(values: list[float] | list[int], n: int, path: Path, key: str) -> tuple[Any, ...]:
@@ -296,13 +386,21 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         raise ConfigError(
             f"{path}: sample.brdf.params: per-channel lists must have {n} values for this camera"
         )
+    peaks: tuple[float, ...] = (
+        _per_channel(f.camera.sensitivity_nm, 3, path, "camera.sensitivity_nm")
+        if n == 3
+        else (MONO_PEAK_NM,)
+    )
+    spectrum = "E"
     if f.light.intensity is not None:
         if any(not (v > 0 and math.isfinite(v)) for v in f.light.intensity):
             raise ConfigError(f"{path}: light.intensity: expected numbers > 0 (W/sr)")
         intensity = _per_channel(f.light.intensity, n, path, "light.intensity")
     elif f.light.spectrum is not None:
-        peaks = f.camera.sensitivity_nm if n == 3 else [550.0]
-        intensity = tuple(_spectrum_intensity(f.light.spectrum, f.light.power_w_sr, peaks, path))
+        spectrum = f.light.spectrum
+        intensity = tuple(
+            _spectrum_intensity(f.light.spectrum, f.light.power_w_sr, list(peaks), path)
+        )
     else:
         raise ConfigError(f"{path}: light: expected 'intensity' (W/sr per channel) or 'spectrum'")
     bits = f.sensor.bits
@@ -354,6 +452,8 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         sensor=sensor,
         source=path,
         zero_offset_errors={k: math.radians(v) for k, v in f.errors.zero_offset_deg.items()},
+        light_spectrum=spectrum,
+        sensitivity_nm=tuple(float(p) for p in peaks),
     )
 
 

@@ -26,6 +26,9 @@ def test_calib_radiometric_json_has_e_ref_and_d_ref_and_writes_the_file(tmp_path
     assert all(abs(e) < 1.0 for e in payload["truth"]["E_ref_error_pct"])
     calibration = load_calibration(out)
     assert list(calibration.light.e_ref) == payload["E_ref"]
+    assert [list(row) for row in calibration.camera_to_xyz] == payload["camera_to_xyz"]
+    assert payload["colour_delta_e_mean"] <= 3.0
+    assert payload["colour_stage"].startswith("ColorChecker")
     assert calibration.flat is not None
     assert calibration.flat.exists()
     assert calibration.source == "gonio calib radiometric"
@@ -58,4 +61,6 @@ def test_calib_kinematic_json_has_offsets_by_joint(tmp_path: Path) -> None:
     assert payload["passes"] is True
     assert abs(payload["offsets_deg"]["camera_pitch"] - 1.5) < 0.05
     assert payload["offsets_deg"]["light_pitch"] is None
-    assert payload["written"] is False
+    assert "written" not in payload
+    mount = load_calibration(tmp_path / "c.toml").camera_mount
+    assert mount == tuple(payload["camera_mount_rvec"])

@@ -13,7 +13,7 @@ from support.calib_rig import SCENES, open_session
 
 from calib import geometric
 from calib.session import Session
-from gonio.calibration import Calibration, load_calibration, save_calibration
+from gonio.calibration import Calibration, Intrinsics, load_calibration, save_calibration
 from gonio.errors import CaptureError
 
 #: A board that fills a wide lens's view (10 x 10 squares of 16 mm).
@@ -110,3 +110,50 @@ def test_too_few_views_say_how_many_are_needed(session: Session) -> None:
     expected = r"found in only 2 flat and 0 wedged of 2 views \(at least 4"
     with pytest.raises(CaptureError, match=expected):
         geometric.calibrate(session, views=geometric.VIEWS[:2], wedge_views=())
+
+
+def _synthetic_views(
+    reach: float, seed: int = 3
+) -> tuple[list[np.ndarray], list[np.ndarray], Intrinsics]:
+    """A flat grid seen from eight poses by the wide lens, projected by OpenCV, 0.05 px noise.
+
+    ``reach``: how far from the principal point (in focal lengths) the grid's points go.
+    """
+    truth = Intrinsics(640, 480, 1333.3, 1333.3, 327.0, 233.0, (-0.12, 0.03, 0.0, 0.0, 0.0))
+    rng = np.random.default_rng(seed)
+    g = np.linspace(-0.2, 0.2, 41)
+    grid = np.array([[x, y, 0.0] for y in g for x in g])
+    objects, images = [], []
+    for k in range(8):
+        tilt = np.radians([25.0, 0.0, 0.0]) if k % 2 else np.radians([0.0, 25.0, 0.0])
+        rvec = tilt * (1 if k < 4 else -1) + np.radians([0.0, 0.0, 20.0 * k])
+        tvec = np.array([0.0, 0.0, 0.6])
+        uv, _ = cv2.projectPoints(grid, rvec, tvec, truth.matrix, np.asarray(truth.distortion))
+        uv = uv.reshape(-1, 2)
+        r = np.hypot((uv[:, 0] - truth.cx) / truth.fx, (uv[:, 1] - truth.cy) / truth.fy)
+        keep = (r < reach) & (uv[:, 0] > 0) & (uv[:, 0] < 639) & (uv[:, 1] > 0) & (uv[:, 1] < 479)
+        objects.append(grid[keep].astype(np.float32))
+        images.append((uv[keep] + rng.normal(0.0, 0.05, uv[keep].shape)).astype(np.float32))
+    return objects, images, truth
+
+
+def test_k2_is_fitted_when_the_board_fills_the_frame() -> None:
+    objects, images, truth = _synthetic_views(reach=1.0)
+    solved = geometric.solve_intrinsics(objects, images, (640, 480))
+    assert not solved.k2_held
+    assert solved.note == ""
+    k1, k2 = solved.intrinsics.distortion[:2]
+    assert abs(k2 - truth.distortion[1]) < 4.0 * solved.sigma["k2"]
+    assert abs(k1 - truth.distortion[0]) < 4.0 * solved.sigma["k1"]
+    assert solved.rms < 0.1
+
+
+def test_k2_is_held_at_zero_when_the_board_stays_near_the_centre() -> None:
+    objects, images, truth = _synthetic_views(reach=0.08)
+    solved = geometric.solve_intrinsics(objects, images, (640, 480))
+    assert solved.k2_held
+    assert solved.note.startswith("k2 held at 0")
+    assert solved.intrinsics.distortion[1] == 0.0
+    assert "k2" not in solved.sigma
+    # k1 carries the radial term over the board (k2 r^2 is below 3e-4 there)
+    assert abs(solved.intrinsics.distortion[0] - truth.distortion[0]) < 4.0 * solved.sigma["k1"]

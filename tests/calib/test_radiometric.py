@@ -7,13 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support.calib_rig import open_session
+from support.calib_rig import SCENES, open_session
 
 from calib import radiometric
 from calib.session import Session
 from gonio.calibration import Calibration, load_calibration, save_calibration
 from gonio.capture import ShutterLedger
 from gonio.errors import CaptureError
+from sim.scene import load_scene
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,8 @@ def test_the_measured_calibration_round_trips_through_its_file(
     assert back.captures
     assert back.date
     assert np.array_equal(np.load(back.flat), result.flat.flat)
+    assert back.hot_pixels is not None
+    assert np.array_equal(np.load(back.hot_pixels), result.dark.hot)
 
 
 def test_a_saturated_white_reference_says_to_shorten_the_exposure(session: Session) -> None:
@@ -115,3 +118,184 @@ def test_a_white_reference_out_of_view_is_a_clear_error(session: Session) -> Non
         radiometric.white_reference(
             session, truth, None, None, size_m=0.001, exposure_s=0.005, frames=1, grid=1
         )
+
+
+# --------------------------------------------------------------------------- colour
+
+
+def _colour():  # type: ignore[no-untyped-def]
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message='"Matplotlib" related API features')
+        import colour
+    return colour
+
+
+def _chart_truth() -> tuple[np.ndarray, np.ndarray]:
+    """The gold scene's chart, noise-free and independent of the code under test.
+
+    (24, 3) the white-balanced camera RGB of each patch (its reflectance through
+    Gaussian channel sensitivities of 30 nm about the scene's peaks, under the
+    scene's equal-energy light, trapezoidal rule as the simulator integrates)
+    and (24, 3) its XYZ under D65 (white diffuser Y = 1), from colour-science's data.
+    """
+    colour = _colour()
+    shape = colour.SpectralShape(380, 780, 5)
+    wl = np.arange(380.0, 781.0, 5.0)
+    chart = colour.SDS_COLOURCHECKERS["ColorChecker N Ohta"]
+    rho = np.array([sd.copy().align(shape).values for sd in chart.values()])
+    cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(shape).values
+    d65 = colour.SDS_ILLUMINANTS["D65"].copy().align(shape).values
+    xyz = (rho * d65) @ cmfs / (d65 @ cmfs[:, 1])
+    scene = load_scene(SCENES / "gold.toml")
+    assert scene.light_spectrum == "E"  # per-channel intensities: an equal-energy light
+    peaks = np.array([600.0, 540.0, 460.0])
+    assert scene.sensitivity_nm == tuple(peaks)
+    sens = np.exp(-0.5 * ((wl[None, :] - peaks[:, None]) / 30.0) ** 2)
+    rgb = np.trapezoid(rho[:, None, :] * sens[None], wl, axis=-1) / np.trapezoid(sens, wl, axis=-1)
+    return rgb, xyz
+
+
+def _fit(rgb: np.ndarray, xyz: np.ndarray) -> np.ndarray:
+    """The least-squares 3x3 M with xyz ~ M rgb."""
+    return np.linalg.lstsq(rgb, xyz, rcond=None)[0].T
+
+
+def test_the_chart_reads_its_reflectance_in_every_camera_channel(measured: Measured) -> None:
+    c = measured.result.colour
+    assert c is not None
+    rgb, _ = _chart_truth()
+    z = (c.measured - rgb) / c.sigma
+    assert np.sqrt(np.mean(z**2)) < 2.0  # the noise the procedure states, give or take
+    assert np.all(np.abs(c.measured / rgb - 1.0) < 0.015)
+    assert np.hypot(*c.offset_m) < 0.3e-3  # found where the simulator put it (centred)
+
+
+def test_the_colour_matrix_is_the_noise_free_optimum_within_its_noise(measured: Measured) -> None:
+    c = measured.result.colour
+    assert c is not None
+    rgb, xyz = _chart_truth()
+    optimum = _fit(rgb, xyz)
+    # the fit's own noise: the same fit of the exact chart plus the patches' stated noise
+    rng = np.random.default_rng(8)
+    draws = np.array([_fit(rgb + rng.normal(0.0, c.sigma), xyz) for _ in range(200)])
+    noise = draws.std(axis=0)
+    m = np.array(c.camera_to_xyz)
+    assert np.all(np.abs(m - optimum) < 5.0 * noise)
+    assert np.abs(m - optimum).max() < 5e-3  # half a percent of the matrix's scale
+    assert measured.result.calibration.camera_to_xyz == c.camera_to_xyz
+
+
+def test_the_colour_matrix_maps_the_chart_within_the_lab_threshold(measured: Measured) -> None:
+    result = measured.result
+    c = result.colour
+    assert c is not None
+    colour = _colour()
+    white = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
+    lab_ref = colour.XYZ_to_Lab(c.reference_xyz, white)
+    fitted = colour.delta_E(
+        lab_ref, colour.XYZ_to_Lab(c.measured @ np.array(c.camera_to_xyz).T, white), "CIE 2000"
+    )
+    identity = colour.delta_E(lab_ref, colour.XYZ_to_Lab(c.measured, white), "CIE 2000")
+    np.testing.assert_allclose(c.delta_e, fitted, rtol=1e-9)
+    # the Gaussian sensitivities are no mix of the colour-matching functions: a residual remains
+    assert 0.3 < c.delta_e_mean <= radiometric.COLOUR_DELTA_E_LIMIT
+    assert c.delta_e_max < 4.0
+    assert identity.mean() > 10.0 * c.delta_e_mean
+    assert result.passes
+    payload = result.as_dict()
+    assert payload["camera_to_xyz"] == [list(row) for row in c.camera_to_xyz]
+    assert payload["colour_delta_e_mean"] == c.delta_e_mean
+    assert payload["colour_delta_e_max"] == c.delta_e_max
+
+
+def test_the_colour_matrix_round_trips_through_the_calibration_file(
+    measured: Measured, tmp_path: Path
+) -> None:
+    calibration = measured.result.calibration
+    back = load_calibration(save_calibration(calibration, tmp_path / "calib.toml"))
+    assert back.camera_to_xyz == calibration.camera_to_xyz
+    assert back.camera_to_xyz != Calibration.camera_to_xyz  # measured, not the identity
+
+
+def test_a_monochrome_camera_skips_the_colour_stage(tmp_path: Path) -> None:
+    with open_session(tmp_path, "matte.toml") as s:
+        truth = s.devices.true_calibration
+        assert truth is not None
+        result = radiometric.calibrate(
+            s, truth, tmp_path / "out", size_m=0.03, frames=1, check_linearity=False
+        )
+        frames = [p.name for p in s.files]
+    assert result.colour is None
+    assert result.calibration.camera_to_xyz == truth.camera_to_xyz
+    assert not any("chart" in name for name in frames)
+    payload = result.as_dict()
+    assert payload["camera_to_xyz"] is None
+    assert payload["colour_stage"].startswith("skipped: a monochrome camera")
+
+
+def _chart_instead(session: Session, kind: str, **spec: object) -> None:
+    """Have the simulated operator put ``kind`` where the chart should go."""
+
+    def place(_kind: str, _instruction: str, **chart: object) -> None:
+        session.devices.camera.set_target(kind, **{**chart, **spec} if kind == "chart" else spec)
+
+    session.place = place  # type: ignore[method-assign]
+
+
+def test_a_white_target_where_the_chart_should_be_is_no_chart(
+    session: Session, measured: Measured
+) -> None:
+    _chart_instead(session, "white", albedo=0.99, size_m=0.05)
+    truth = session.devices.true_calibration
+    with pytest.raises(CaptureError, match=r"no chart found.*put the chart \(30 x 20 mm"):
+        radiometric.colour_chart(
+            session, truth, None, None, exposure_s=measured.result.white.exposure_s, frames=1
+        )
+
+
+def test_a_chart_with_the_lens_cap_on_is_too_dark(session: Session, measured: Measured) -> None:
+    _chart_instead(session, "cap")
+    truth = session.devices.true_calibration
+    with pytest.raises(CaptureError, match=r"too dark.*lens cap off"):
+        radiometric.colour_chart(
+            session, truth, None, None, exposure_s=measured.result.white.exposure_s, frames=1
+        )
+
+
+def test_a_saturated_chart_says_to_shorten_the_exposure(session: Session) -> None:
+    truth = session.devices.true_calibration
+    with pytest.raises(CaptureError, match=r"saturated.*shorten the exposure"):
+        radiometric.colour_chart(session, truth, None, None, exposure_s=1.0, frames=1)
+
+
+def test_a_chart_upside_down_is_refused(session: Session, measured: Measured) -> None:
+    layout = radiometric.ChartLayout()
+    _chart_instead(session, "chart", centres_m=layout.centres()[::-1])  # turned 180 degrees
+    truth = session.devices.true_calibration
+    with pytest.raises(CaptureError, match="right way up"):
+        radiometric.colour_chart(
+            session, truth, None, None, exposure_s=measured.result.white.exposure_s, frames=1
+        )
+
+
+def test_a_chart_placed_off_centre_is_found_where_it_lies(
+    session: Session, measured: Measured
+) -> None:
+    layout = radiometric.ChartLayout()
+    shift = np.array([-1.2e-3, 0.8e-3])  # a millimetre off, as a hand or the intrinsics put it
+    _chart_instead(session, "chart", centres_m=layout.centres() + shift)
+    truth = session.devices.true_calibration
+    assert truth is not None
+    c = radiometric.colour_chart(
+        session,
+        truth.with_(light=measured.result.calibration.light),
+        None,
+        None,
+        exposure_s=measured.result.white.exposure_s,
+        frames=1,
+    )
+    assert np.hypot(*(np.array(c.offset_m) - shift)) < 0.3e-3
+    assert float(c.spread.max()) < radiometric.CHART_SPREAD_LIMIT
+    assert c.delta_e_mean <= radiometric.COLOUR_DELTA_E_LIMIT

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -14,6 +15,7 @@ from gonio.calibration import (
     SamplePose,
     SensorModel,
     load_calibration,
+    rotation_matrix,
     save_calibration,
 )
 from gonio.errors import ConfigError
@@ -30,6 +32,8 @@ def example(tmp_path: Path) -> Calibration:
         sample_pose=SamplePose((0.1, -0.2, 0.3), (0.0, 0.01, 0.6), {"camera_pitch": 30.0}),
         dark=tmp_path / "dark.npy",
         flat=tmp_path / "sub" / "flat.npy",
+        hot_pixels=tmp_path / "hot-pixels.npy",
+        camera_mount=(1e-4, -5e-4, 2e-5),
         date="2026-12-12",
         source="true (simulator)",
         captures=("white-000.dng", "white-001.dng"),
@@ -72,3 +76,20 @@ def test_a_bad_calibration_file_is_one_line_naming_the_key(tmp_path: Path) -> No
     )
     with pytest.raises(ConfigError, match=r"light\.e_ref: expected numbers > 0"):
         load_calibration(path)
+
+
+def test_the_camera_mount_turns_the_kinematic_axes_by_its_rotation(tmp_path: Path) -> None:
+    """A mount of angle a about the camera's y axis turns its optical axis (z) towards its x."""
+    a = 1e-3
+    axes = example(tmp_path).with_(camera_mount=(0.0, a, 0.0)).camera_axes(np.eye(3))
+    assert axes[:, 2] == pytest.approx([np.sin(a), 0.0, np.cos(a)], abs=1e-15)
+    assert axes.T @ axes == pytest.approx(np.eye(3), abs=1e-15)
+    assert example(tmp_path).with_(camera_mount=(0.0, 0.0, 0.0)).camera_axes(
+        np.eye(3)
+    ) == pytest.approx(np.eye(3), abs=0.0)
+
+
+def test_rotation_matrix_is_rodrigues_for_large_and_tiny_angles() -> None:
+    for rvec in ((0.3, -0.2, 0.1), (2.5, 0.1, -1.0), (1e-9, -3e-9, 2e-9), (0.0, 0.0, 0.0)):
+        expected, _ = cv2.Rodrigues(np.array(rvec, dtype=np.float64))
+        assert rotation_matrix(rvec) == pytest.approx(expected, abs=1e-15)

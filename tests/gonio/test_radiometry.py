@@ -23,7 +23,7 @@ from gonio import brdf, optics
 from gonio import radiometry as rm
 from gonio.calibration import Calibration, Intrinsics, LightReference, SensorModel
 from gonio.dng import CFA_PATTERNS, write_dng
-from gonio.errors import CaptureError, DataError
+from gonio.errors import CaptureError, ConfigError, DataError
 
 # --------------------------------------------------------------------------- a synthetic sensor
 
@@ -507,14 +507,53 @@ def test_radiance_from_captures_merges_a_bracket_with_one_useless_frame(tmp_path
         rm.radiance_from_captures(captures[1:], calibration)
 
 
+def test_the_calibrations_hot_pixels_are_left_out_of_the_radiance(tmp_path):
+    sensor = SyntheticSensor()
+    truth = smooth_scene(12, 16, 1.0, 10.0)
+    frames = bracket(tmp_path, sensor, truth, [0.05], np.random.default_rng(5))
+
+    @dataclass
+    class Info:
+        path: Path
+        exposure_s: float
+        iso: int
+
+    hot = np.zeros((12, 16), dtype=np.bool_)
+    hot[3, 4] = hot[7, 11] = True
+    per_channel = np.zeros((12, 16, 3), dtype=np.bool_)
+    per_channel[5, 5, 2] = True
+    captures = [Info(f.image.path, f.exposure_s, 100) for f in frames]
+    base = Calibration(
+        intrinsics=Intrinsics(32, 24, 30.0, 30.0, 15.5, 11.5),
+        light=LightReference((1.0, 1.0, 1.0), 1.0),
+        sensor=sensor.model,
+    )
+    plain = rm.radiance_from_captures(captures, base)
+    for name, bad in (("hot.npy", hot), ("hot3.npy", per_channel)):
+        np.save(tmp_path / name, bad)
+        masked = rm.radiance_from_captures(captures, replace(base, hot_pixels=tmp_path / name))
+        dropped = np.broadcast_to(bad[..., None], plain.valid.shape) if bad.ndim == 2 else bad
+        assert not masked.valid[dropped].any()
+        assert (masked.value[dropped] == 0).all()
+        assert (masked.sigma[dropped] == 0).all()
+        assert (masked.valid[~dropped] == plain.valid[~dropped]).all()
+        assert (masked.value[~dropped] == plain.value[~dropped]).all()
+    np.save(tmp_path / "wrong.npy", hot[:6])
+    with pytest.raises(
+        ConfigError, match=r"hot-pixel map .* accepted: booleans of shape \(12, 16\)"
+    ):
+        rm.radiance_from_captures(captures, replace(base, hot_pixels=tmp_path / "wrong.npy"))
+
+
 # --------------------------------------------------------------------------- colour
 
 
-def test_colour_goes_to_xyz_with_the_calibration_matrix_and_on_to_linear_srgb():
+def test_colour_goes_to_xyz_white_balanced_with_the_calibration_matrix_and_on_to_srgb():
     m = ((0.5, 0.3, 0.15), (0.25, 0.7, 0.05), (0.02, 0.1, 0.9))
+    e_ref = np.array([0.5, 2.0, 4.0])  # very different channels: each is divided by its own
     calibration = Calibration(
         intrinsics=Intrinsics(32, 24, 30.0, 30.0, 15.5, 11.5),
-        light=LightReference((1.0, 1.0, 1.0), 1.0),
+        light=LightReference(tuple(e_ref), 1.0),
         camera_to_xyz=m,
     )
     value = np.array([[[0.2, 0.4, 0.6], [1.0, 0.0, 0.0]]])
@@ -522,9 +561,11 @@ def test_colour_goes_to_xyz_with_the_calibration_matrix_and_on_to_linear_srgb():
     valid = np.array([[[True, True, True], [True, False, True]]])
     radiance = rm.Radiance(value, sigma, valid, np.ones(value.shape, np.uint8), ("r", "g", "b"))
     xyz = rm.convert_colour(radiance, calibration, "xyz")
-    expected = np.array(m) @ value[0, 0]
+    expected = np.array(m) @ (value[0, 0] / e_ref)
     np.testing.assert_allclose(xyz.value[0, 0], expected, rtol=1e-12)
-    np.testing.assert_allclose(xyz.sigma[0, 0], np.sqrt(np.array(m) ** 2 @ sigma[0, 0] ** 2))
+    np.testing.assert_allclose(
+        xyz.sigma[0, 0], np.sqrt(np.array(m) ** 2 @ (sigma[0, 0] / e_ref) ** 2), rtol=1e-12
+    )
     assert xyz.channels == ("X", "Y", "Z")
     assert xyz.valid[0, 1].tolist() == [False, False, False]  # every output mixes every input
     assert xyz.value[0, 1].tolist() == [0.0, 0.0, 0.0]
@@ -534,6 +575,45 @@ def test_colour_goes_to_xyz_with_the_calibration_matrix_and_on_to_linear_srgb():
     )
     srgb = rm.convert_colour(radiance, calibration, "srgb")
     np.testing.assert_allclose(srgb.value[0, 0], iec @ expected, rtol=0, atol=2e-3)
+
+
+# IEC 61966-2-1 linear sRGB -> XYZ: its rows sum to the D65 white point, so it keeps white
+SRGB_TO_XYZ = ((0.4124, 0.3576, 0.1805), (0.2126, 0.7152, 0.0722), (0.0193, 0.1192, 0.9505))
+D65_WHITE = np.array([0.9505, 1.0, 1.089])
+
+
+def test_a_perfect_white_diffuser_lit_by_e_ref_converts_to_the_d65_white_over_pi():
+    e_ref = (0.8, 1.3, 0.6)
+    calibration = Calibration(
+        intrinsics=Intrinsics(4, 4, 3.0, 3.0, 1.5, 1.5),
+        light=LightReference(e_ref, 0.5),
+        camera_to_xyz=SRGB_TO_XYZ,
+    )
+    white = np.broadcast_to(np.array(e_ref) / np.pi, (2, 2, 3)).copy()  # radiance E_ref / pi
+    radiance = rm.Radiance(
+        white, np.zeros_like(white), np.ones(white.shape, bool), np.ones(white.shape, np.uint8),
+        ("r", "g", "b"),
+    )  # fmt: skip
+    xyz = rm.convert_colour(radiance, calibration, "xyz")
+    np.testing.assert_allclose(xyz.value, np.broadcast_to(D65_WHITE / np.pi, (2, 2, 3)), atol=2e-4)
+    # linear sRGB of the white: 1/pi in every channel (to the 4 digits of the IEC matrices)
+    srgb = rm.convert_colour(radiance, calibration, "srgb")
+    np.testing.assert_allclose(srgb.value, 1.0 / np.pi, atol=5e-4)
+
+
+def test_brdf_values_go_to_xyz_through_the_matrix_alone():
+    calibration = Calibration(
+        intrinsics=Intrinsics(4, 4, 3.0, 3.0, 1.5, 1.5),
+        light=LightReference((0.8, 1.3, 0.6), 0.5),  # E_ref plays no part: f is balanced already
+        camera_to_xyz=SRGB_TO_XYZ,
+    )
+    f = np.array([[1.0, 1.0, 1.0], [0.2, 0.5, 0.1]]) / np.pi  # a white diffuser and a green one
+    xyz = rm.brdf_colour(f, calibration)
+    np.testing.assert_allclose(xyz[0], D65_WHITE / np.pi, atol=2e-4)
+    np.testing.assert_allclose(xyz[1], np.array(SRGB_TO_XYZ) @ f[1], rtol=1e-12)
+    np.testing.assert_allclose(rm.brdf_colour(f, calibration, "srgb")[0], 1.0 / np.pi, atol=5e-4)
+    with pytest.raises(DataError, match=r"\(N, 3\)"):
+        rm.brdf_colour(np.ones((4, 1)), calibration)
 
 
 def test_a_monochrome_image_never_goes_through_colour():

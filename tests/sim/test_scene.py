@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gonio.errors import ConfigError
 from sim.light import SimLight
-from sim.scene import load_scene
+from sim.scene import WAVELENGTHS_NM, channel_albedo, channel_sensitivities, load_scene
 
 SCENES = Path(__file__).resolve().parents[2] / "configs" / "scenes"
 SHIPPED = ("gold", "plastic", "mirror", "retro", "matte")
@@ -115,3 +116,29 @@ def test_the_light_reports_its_output_and_refuses_bad_levels() -> None:
     assert light.output == 0.0
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         light.set(True, 1.5)
+
+
+def test_a_spectral_target_reflects_per_channel_through_the_light_and_the_sensitivities(
+    tmp_path: Path,
+) -> None:
+    gold = load_scene(SCENES / "gold.toml")
+    assert gold.light_spectrum == "E"  # per-channel intensities: an equal-energy light
+    lamp = load_scene(write(tmp_path, edited("intensity = [1.0, 1.0, 1.0]", 'spectrum = "A"')))
+    assert lamp.light_spectrum == "A"
+    wl = WAVELENGTHS_NM
+    white, grey = np.ones_like(wl), np.full_like(wl, 0.18)
+    red = np.where(wl > 580.0, 0.9, 0.05)  # reflects long wavelengths only
+    for scene in (gold, lamp):
+        # white balance: a white of reflectance 1 reads 1 in every channel, under any light
+        np.testing.assert_allclose(
+            channel_albedo(scene, np.stack([white, grey])), [[1.0] * 3, [0.18] * 3]
+        )
+    r_gold, r_lamp = channel_albedo(gold, red), channel_albedo(lamp, red)
+    assert r_gold[0] > 0.6 > 0.1 > r_gold[2]
+    # the red channel's sensitivity straddles 580 nm: the reddish lamp weights its red side more
+    assert r_lamp[0] > r_gold[0]
+    # the curves the intensities came from: Gaussians about the peaks, 1 at each
+    sens = channel_sensitivities(gold.sensitivity_nm)
+    assert sens.shape == (3, wl.size)
+    np.testing.assert_allclose(sens.max(axis=1), 1.0)
+    assert [float(wl[i]) for i in sens.argmax(axis=1)] == [600.0, 540.0, 460.0]
