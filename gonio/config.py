@@ -508,7 +508,29 @@ class Gphoto2CameraConfig(_CameraBase):
     """``[camera] kind = "gphoto2"``: a body driven through libgphoto2."""
 
     kind: Literal["gphoto2"] = Field(description="'sim' or 'gphoto2'")
-    model: str | None = Field(None, description="a string, the camera model gphoto2 reports")
+    model: str | None = Field(
+        None,
+        min_length=1,
+        description="a string, the camera model gphoto2 reports (as 'gphoto2 --auto-detect' "
+        "lists it; picks the body when several are attached)",
+    )
+    aperture: float | None = Field(
+        None,
+        gt=0.0,
+        le=128.0,
+        description="a number in (0, 128], the f-number to set (the nearest the lens offers); "
+        "default: leave the lens as it is",
+    )
+    delete_from_card: bool = Field(
+        True,
+        description="true or false: delete each frame from the camera's card once it is "
+        "downloaded (false keeps a copy on the card, which fills up)",
+    )
+    allow_unreported_serial: bool = Field(
+        False,
+        description="true or false: accept a body that reports no serial number (the shutter "
+        "ledger then trusts the rig file's serial); a serial that differs is always refused",
+    )
 
 
 class _LightOptions(ConfigModel):

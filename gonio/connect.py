@@ -9,6 +9,13 @@ light does the same: ``[light] kind = "serial"`` opens
 ``drivers.serial_light.SerialLight`` on the configured port, ``kind = "sim"``
 starts ``sim.light.LightControllerEmulator`` on a pty and opens the same
 driver on it; the simulated camera reads the emulator's true output.
+
+``[camera] kind = "gphoto2"`` opens ``drivers.gphoto2.Gphoto2Camera`` on the
+attached body (the ``gonio[camera]`` extra), with servos and light of either
+kind: a real camera photographs the real sample, so such a rig has no scene and
+no true calibration (``Devices.simulated`` is False).  The simulated camera, on
+the other hand, renders from the servo emulator and the light emulator, so it
+needs ``[servos] kind = "sim"`` and ``[light] kind = "sim"``.
 """
 
 from __future__ import annotations
@@ -215,7 +222,7 @@ class Devices:
     true_calibration: Calibration | None = None
 
     def close(self) -> None:
-        """Light off, then close the light and the bus (and the emulators behind them)."""
+        """Light off, then close the light, the bus (and its emulators) and the camera."""
         try:
             self.light.set(False)
         finally:
@@ -224,7 +231,12 @@ class Devices:
                 if close is not None:
                     close()
             finally:
-                self.bus.close()
+                try:
+                    self.bus.close()
+                finally:
+                    close_camera = getattr(self.camera, "close", None)
+                    if close_camera is not None:
+                        close_camera()
 
 
 def open_devices(rig: Any, scene: Path | None = None, workdir: Path | None = None) -> Devices:
@@ -236,20 +248,29 @@ def open_devices(rig: Any, scene: Path | None = None, workdir: Path | None = Non
     ``workdir`` receives a simulated scene's true calibration references (flat
     and dark frames).
 
+    A rig with ``[camera] kind = "gphoto2"`` opens the tethered camera, then
+    the servos and the light (each real or simulated, as the rig file says); it
+    takes no scene.
+
     Raises
     ------
     ConfigError
-        A simulated camera without a scene, or a device kind this build has no
-        driver for.
+        A simulated camera without a scene or with a real light or servos, a
+        scene given for a real camera, or a missing optional package.
+    CommError, CaptureError
+        From connecting to the devices.
     """
     config: RigConfig = rig.config
     if config.arms is None:
         raise ConfigError(f"{config.source}: arms: the rig needs an [arms] table")
-    if config.camera.kind != "sim":
-        raise ConfigError(
-            f"{config.source}: camera kind {config.camera.kind!r}: this version drives only the "
-            "simulated camera (kind = 'sim'); the gphoto2 camera is not built yet"
-        )
+    if config.camera.kind == "gphoto2":
+        if scene is not None:
+            raise ConfigError(
+                f"--scene {scene}: a scene is what the simulated camera photographs; "
+                f"{config.source} has [camera] kind = 'gphoto2', which photographs the real "
+                "sample (leave --scene out)"
+            )
+        return _open_real_camera_rig(config)
     if config.light.kind != "sim":
         raise ConfigError(
             f"{config.source}: light kind {config.light.kind!r}: the simulated camera renders "
@@ -294,6 +315,23 @@ def open_devices(rig: Any, scene: Path | None = None, workdir: Path | None = Non
             bus.close()
         raise
     return Devices(bus, camera, light, True, loaded, calibration)
+
+
+def _open_real_camera_rig(config: RigConfig) -> Devices:
+    """The tethered camera first (the likeliest to be missing), then the servos and the light."""
+    camera = importlib.import_module("drivers.gphoto2").Gphoto2Camera.from_rig(config)
+    bus: Any = None
+    try:
+        bus = open_servo_bus(config)
+        light = open_light(config)
+    except BaseException:
+        try:
+            if bus is not None:
+                bus.close()
+        finally:
+            camera.close()
+        raise
+    return Devices(bus, camera, light, False, None, None)
 
 
 def _with_serial(scene: Any, serial: str) -> Any:

@@ -294,13 +294,14 @@ def test_a_serial_rig_opens_the_driver_on_its_port() -> None:
         light.close()
 
 
-def test_open_devices_still_refuses_a_gphoto2_camera(tmp_path: Path) -> None:
+def test_open_devices_gives_a_gphoto2_camera_no_scene(tmp_path: Path) -> None:
+    # the tethered camera itself is tested in tests/drivers/test_gphoto2.py
     text = SIM_RIG.read_text().replace(
         '[camera]\nkind = "sim"', '[camera]\nkind = "gphoto2"\nmodel = "D1"'
     )
     path = tmp_path / "rig.toml"
     path.write_text(text)
-    with pytest.raises(ConfigError, match=r"camera kind 'gphoto2'.*not built yet"):
+    with pytest.raises(ConfigError, match=r"--scene .*kind = 'gphoto2'.*real sample"):
         open_devices(Rig.from_toml(path), SCENES / "plastic.toml", tmp_path)
 
 

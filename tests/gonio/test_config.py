@@ -165,7 +165,28 @@ def test_hardware_device_tables_load_with_their_defaults(tmp_path: Path) -> None
     )
     assert isinstance(rig.camera, Gphoto2CameraConfig)
     assert rig.camera.model == "D1"
+    assert (rig.camera.aperture, rig.camera.delete_from_card) == (None, True)
+    assert rig.camera.allow_unreported_serial is False
     assert rig.light == SerialLightConfig(kind="serial", port="/dev/ttyACM0", baudrate=115200)
+
+
+@pytest.mark.parametrize(
+    ("extra", "key", "accepted"),
+    [
+        ("aperture = 0", "camera.aperture", "a number in (0, 128], the f-number"),
+        ('aperture = "f/8"', "camera.aperture", "a number in (0, 128], the f-number"),
+        ('delete_from_card = "yes"', "camera.delete_from_card", "true or false"),
+        ('model = ""', "camera.model", "a string, the camera model gphoto2 reports"),
+    ],
+)
+def test_the_gphoto2_camera_keys_say_what_is_accepted(
+    tmp_path: Path, extra: str, key: str, accepted: str
+) -> None:
+    text = edited('kind = "sim"\nserial = "SIM-1"', f'kind = "gphoto2"\nserial = "1"\n{extra}')
+    message = config_error_of(rig_file(tmp_path, text))
+    assert f": {key}: expected {accepted}" in message
+    good = edited('kind = "sim"\nserial = "SIM-1"', 'kind = "gphoto2"\nserial = "1"\naperture = 8')
+    assert load_rig(rig_file(tmp_path, good)).camera.aperture == 8.0  # type: ignore[union-attr]
 
 
 def test_unknown_joint_name_lists_the_accepted_names() -> None:
