@@ -60,7 +60,14 @@ from gonio.errors import CaptureError, ConfigError
 from gonio.servo_table import pulses_to_joint
 from sim.faults import FaultInjector
 from sim.light import SimLight
-from sim.render import Region, channel_map, render, render_texture, render_uniform
+from sim.render import (
+    Region,
+    channel_map,
+    dark_current,
+    render,
+    render_texture,
+    render_uniform,
+)
 from sim.scene import Scene, channel_albedo
 
 __all__ = ["SimCamera", "Truth"]
@@ -120,6 +127,7 @@ class SimCamera:
         self.last: Truth | None = None
         self.faults = faults or FaultInjector()
         self.target: tuple[str, dict[str, Any]] = ("sample", {})
+        self._dark: NDArray[np.float64] | None = None  # dark current per photosite, e-/s
         unknown = set(getattr(scene, "zero_offset_errors", {})) - {
             j.name for j in rig.config.joints
         }
@@ -308,7 +316,9 @@ class SimCamera:
     ) -> tuple[NDArray[np.uint16], int]:
         """The frame's DN and its white level (where it really clips at this ISO)."""
         c, s = self.scene.camera, self.scene.sensor
-        mean = np.full((c.height, c.width), s.dark_current_e_s * exposure_s)
+        if self._dark is None:
+            self._dark = dark_current(self.scene)
+        mean = self._dark * exposure_s
         mean[region.top : region.bottom, region.left : region.right] += rate * exposure_s
         electrons = rng.poisson(np.minimum(mean, 4.0 * s.full_well_e)).astype(np.float64)
         np.minimum(electrons, s.full_well_e, out=electrons)

@@ -107,6 +107,21 @@ def flat_field(scene: Scene, region: Region | None = None) -> NDArray[np.float64
     return vignette * (1.0 + prnu)
 
 
+def dark_current(scene: Scene) -> NDArray[np.float64]:
+    """Dark current of each photosite of the whole sensor, electrons per second.
+
+    ``dark_current_e_s`` everywhere but at the scene's hot photosites (a seeded
+    ``hot_pixels`` fraction of them, the same for every frame), which have
+    ``hot_dark_e_s``.
+    """
+    c, s = scene.camera, scene.sensor
+    rate = np.full((c.height, c.width), s.dark_current_e_s)
+    if s.hot_pixels > 0.0:
+        hot = np.random.default_rng([s.seed, 0x407]).random((c.height, c.width)) < s.hot_pixels
+        rate[hot] = s.hot_dark_e_s
+    return rate
+
+
 def region_of_interest(
     scene: Scene, rotation: NDArray[np.float64], centre: NDArray[np.float64], margin: int = 2
 ) -> Region:

@@ -27,7 +27,9 @@ Units and model
   ``cos^4`` falloff raised to ``vignetting`` (0 = none, 1 = cos^4) of the
   pixel's field angle; PRNU is a fixed seeded pattern of relative
   standard deviation ``prnu``.
-* Dark current (electrons per second), shot noise (Poisson), read noise
+* Dark current (electrons per second; a seeded ``hot_pixels`` fraction of
+  photosites has ``hot_dark_e_s`` instead: :func:`sim.render.dark_current`),
+  shot noise (Poisson), read noise
   (electrons, Gaussian), full well (electrons, clipped), conversion gain
   ``gain_e_per_dn`` at ISO 100 (electrons per DN, divided by ISO/100), black
   level per channel, quantisation to integers and clipping at the white level.
@@ -133,6 +135,12 @@ class _SensorFile(ConfigModel):
     full_well_e: float = Field(30000.0, gt=0.0, description="electrons, > 0")
     read_noise_e: float = Field(3.0, ge=0.0, description="electrons, >= 0")
     dark_current_e_s: float = Field(0.5, ge=0.0, description="electrons per second, >= 0")
+    hot_pixels: float = Field(
+        0.0, ge=0.0, le=0.01, description="a number in [0, 0.01]: the fraction of hot photosites"
+    )
+    hot_dark_e_s: float = Field(
+        500.0, gt=0.0, description="a number > 0: a hot photosite's dark current, electrons/s"
+    )
     prnu: float = Field(0.005, ge=0.0, le=0.2, description="relative, 0..0.2")
     vignetting: float = Field(1.0, ge=0.0, le=4.0, description="cos^4 exponent scale, 0..4")
     responsivity: list[float] = Field(
@@ -202,6 +210,8 @@ class SensorSpec:
     responsivity: tuple[float, ...]
     stray_light: float
     seed: int
+    hot_pixels: float = 0.0
+    hot_dark_e_s: float = 500.0
 
 
 @dataclass(frozen=True)
@@ -438,6 +448,8 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         _per_channel(f.sensor.responsivity, n, path, "sensor.responsivity"),
         f.sensor.stray_light,
         f.sensor.seed,
+        f.sensor.hot_pixels,
+        f.sensor.hot_dark_e_s,
     )
     return Scene(
         name=f.scene.name,
@@ -472,11 +484,12 @@ def true_calibration(
     reference distance (the light arm's length) and normal incidence, the
     normalised signal per second at ISO 100 that a BRDF of 1/sr would give,
     after flat-fielding.  The flat field (vignetting times PRNU, at superpixel
-    resolution, unit mean) and the dark frame (dark current in normalised
-    units per second at ISO 100) are written into ``directory`` as
-    ``true-flat.npy`` and ``true-dark.npy``.
+    resolution, unit mean), the dark frame (dark current in normalised
+    units per second at ISO 100) and the hot-pixel map (superpixels with a
+    hot photosite) are written into ``directory`` as ``true-flat.npy``,
+    ``true-dark.npy`` and ``true-hot-pixels.npy``.
     """
-    from sim.render import Region, channel_map, flat_field
+    from sim.render import Region, channel_map, dark_current, flat_field
 
     s, c = scene.sensor, scene.camera
     directory = Path(directory)
@@ -485,26 +498,32 @@ def true_calibration(
     photosites = flat_field(scene)
     mean = float(photosites.mean())
     relative = photosites / mean
+    dark_e = dark_current(scene)
+    hot_sites = dark_e > s.dark_current_e_s
     if c.cfa is None:
         flat = relative
-        dark = np.full(relative.shape, s.dark_current_e_s / (s.gain_e_per_dn * full_scale[0]))
+        dark = dark_e / (s.gain_e_per_dn * full_scale[0])
+        hot = hot_sites
     else:
         colours = channel_map(scene, Region(0, c.height, 0, c.width))
         h, w = c.height // 2, c.width // 2
-        flat = np.zeros((h, w, 3))
+        flat, dark = np.zeros((h, w, 3)), np.zeros((h, w, 3))
         count = np.zeros((h, w, 3))
+        hot = np.zeros((h, w), dtype=np.bool_)
         for di in (0, 1):
             for dj in (0, 1):
                 ch = colours[di, dj]
                 flat[..., ch] += relative[di::2, dj::2]
+                dark[..., ch] += dark_e[di::2, dj::2] / (s.gain_e_per_dn * full_scale[ch])
                 count[..., ch] += 1
+                hot |= hot_sites[di::2, dj::2]
         flat /= count
-        dark = np.broadcast_to(
-            s.dark_current_e_s / (s.gain_e_per_dn * full_scale), (h, w, 3)
-        ).copy()
+        dark /= count
     flat_path, dark_path = directory / "true-flat.npy", directory / "true-dark.npy"
+    hot_path = directory / "true-hot-pixels.npy"
     np.save(flat_path, flat)
     np.save(dark_path, dark)
+    np.save(hot_path, hot)
     e_ref = tuple(
         float(r * i / light_distance_m**2 * mean / (s.gain_e_per_dn * fs))
         for r, i, fs in zip(s.responsivity, scene.intensity, full_scale, strict=True)
@@ -516,6 +535,7 @@ def true_calibration(
         sensor=SensorModel(iso_reference=100, gain_e=gain_e, read_noise_e=s.read_noise_e),
         dark=dark_path,
         flat=flat_path,
+        hot_pixels=hot_path,
         source="true (simulator)",
         date="",
         captures=(),

@@ -71,6 +71,24 @@ def test_the_dark_frame_is_the_dark_current_and_finds_no_hot_pixels(measured: Me
     assert int(result.dark.hot.sum()) == 0
 
 
+def test_the_dark_frames_find_exactly_the_hot_pixels_a_sensor_has(tmp_path: Path) -> None:
+    scene = tmp_path / "gold-hot.toml"
+    text = (SCENES / "gold.toml").read_text()
+    scene.write_text(text.replace("[sensor]", "[sensor]\nhot_pixels = 0.002"))
+    with open_session(tmp_path, scene) as s:
+        truth = s.devices.true_calibration
+        assert truth is not None
+        assert truth.hot_pixels is not None
+        dark = radiometric.dark_frames(s, ((10.0, 100),), frames=2)
+    true_hot = np.load(truth.hot_pixels)
+    assert 450 < int(true_hot.sum()) < 800  # 0.2 % of 307,200 photosites, in 76,800 superpixels
+    assert np.array_equal(dark.hot, true_hot)
+    # their excess is in the dark frame as well: it is the true dark rate within its noise
+    assert dark.rate[true_hot].mean() == pytest.approx(
+        np.load(truth.dark)[true_hot].mean(), rel=0.05
+    )
+
+
 def test_the_sensor_is_linear_over_the_range(measured: Measured) -> None:
     result = measured.result
     assert result.linearity is not None
