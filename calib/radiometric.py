@@ -449,7 +449,7 @@ def reference_joints(session: Session) -> dict[str, float]:
 
 
 def _white_frames(
-    session: Session, albedo: float, size_m: float
+    session: Session, base: Calibration, albedo: float, size_m: float
 ) -> tuple[dict[str, float], Any, Any, Any]:
     session.place(
         "white",
@@ -458,16 +458,36 @@ def _white_frames(
         albedo=float(albedo),
         size_m=float(size_m),
     )
-    return _at_reference(session)
+    return _at_reference(session, base)
 
 
-def _at_reference(session: Session) -> tuple[dict[str, float], Any, Any, Any]:
-    """Light on, arms at :func:`reference_joints`: the joints, the camera pose, the light."""
+def _at_reference(session: Session, base: Calibration) -> tuple[dict[str, float], Any, Any, Any]:
+    """Light on, arms at :func:`reference_joints`: the joints, the camera pose, the light.
+
+    The camera's axes are the kinematics' turned by ``base``'s camera mount.
+    """
     session.light(True)
     joints = session.move(reference_joints(session))
     rotation, centre = session.rig.camera_pose(joints)
     light_pos = session.rig.forward(joints).light_pos
-    return joints, rotation, centre, light_pos
+    return joints, base.camera_axes(rotation), centre, light_pos
+
+
+def _target_frames(
+    session: Session, name: str, what: str, exposure_s: float, iso: int, frames: int
+) -> list[Exposure]:
+    """``frames`` frames of a target, decoded; any saturated pixel is an error saying so."""
+    images = []
+    for _ in range(frames):
+        info = session.capture(name, exposure_s, iso)
+        images.append(Exposure(decode(info.path, check=False), info.exposure_s, info.iso))
+    saturated = sum(int(e.image.saturated.sum()) for e in images)
+    if saturated:
+        raise CaptureError(
+            f"{what}: {saturated} pixels saturated at {exposure_s:.4g} s (ISO {iso}); "
+            "shorten the exposure (or leave it out to have it metered) or dim the light"
+        )
+    return images
 
 
 def white_reference(
@@ -492,23 +512,13 @@ def white_reference(
     """
     if not 0.0 < albedo <= 1.0:
         raise CaptureError(f"white reference: albedo {albedo}; expected a reflectance in (0, 1]")
-    joints, rotation, centre, light_pos = _white_frames(session, albedo, size_m)
-    rotation = base.camera_axes(rotation)
+    joints, rotation, centre, light_pos = _white_frames(session, base, albedo, size_m)
     d_ref = float(session.rig.config.arms.light.distance)
     unit = base.with_(light=LightReference((1.0,) * len(base.light.e_ref), d_ref))
     if exposure_s is None:
         exposure_s = session.meter("white", iso, TARGET_LEVEL, 1e-3)
-    images = []
-    for _ in range(frames):
-        info = session.capture("white", exposure_s, iso)
-        images.append(Exposure(decode(info.path, check=False), info.exposure_s, info.iso))
+    images = _target_frames(session, "white", "white reference", exposure_s, iso, frames)
     files = tuple(e.image.path for e in images)
-    saturated = sum(int(e.image.saturated.sum()) for e in images)
-    if saturated:
-        raise CaptureError(
-            f"white reference: {saturated} pixels saturated at {exposure_s:.4g} s (ISO {iso}); "
-            "shorten the exposure (or leave it out to have it metered) or dim the light"
-        )
     radiance = merge_bracket(images, base.sensor, dark=dark, flat=flat)
     # only the target's central part: a geometry error of up to WHITE_EDGE of its side
     # (the intrinsics' principal point, say) cannot bring the holder into an edge patch
@@ -833,20 +843,11 @@ def colour_chart(
         reflectance=reflectance,
         wavelengths_nm=wavelengths,
     )
-    joints, rotation, centre, light_pos = _at_reference(session)
+    joints, rotation, centre, light_pos = _at_reference(session, base)
     if exposure_s is None:
         exposure_s = session.meter("chart", iso, TARGET_LEVEL, 1e-3)
-    images = []
-    for _ in range(frames):
-        info = session.capture("chart", exposure_s, iso)
-        images.append(Exposure(decode(info.path, check=False), info.exposure_s, info.iso))
+    images = _target_frames(session, "chart", "colour chart", exposure_s, iso, frames)
     files = tuple(e.image.path for e in images)
-    saturated = sum(int(e.image.saturated.sum()) for e in images)
-    if saturated:
-        raise CaptureError(
-            f"colour chart: {saturated} pixels saturated at {exposure_s:.4g} s (ISO {iso}); "
-            "shorten the exposure (or leave it out to have it metered) or dim the light"
-        )
     peak = max(float(np.percentile(e.image.data, 99.9)) for e in images)
     if peak < CHART_MIN_LEVEL:
         raise CaptureError(
