@@ -17,19 +17,27 @@ Decisions
   refers to the references by relative path.
 * On the simulated rig the payload also holds the truth and the error
   against it (``truth``), so a run shows what it got right.
+* Each procedure draws its figure (:mod:`calib.plots`) into the same folder
+  (``radiometric.png``, ``geometric.png``, ``kinematic.png``; ``plot`` in the
+  payload) *after* the calibration file is written: a figure matplotlib cannot
+  draw from the data (a ValueError or RuntimeError) becomes a note and
+  ``plot`` null, with any older figure of that name removed; the calibration
+  is kept.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from calib.session import Session
 from gonio.calibration import Calibration, load_calibration, save_calibration
 from gonio.errors import ConfigError
 
 __all__ = ["run_geometric", "run_kinematic", "run_radiometric"]
+
+R = TypeVar("R")
 
 
 def _folder(out: Path) -> Path:
@@ -56,6 +64,23 @@ def _base(
     return None
 
 
+def _plot(draw: Callable[[R, Path], Any], result: R, path: Path, payload: dict[str, Any]) -> None:
+    """Draw ``result``'s figure at ``path``: ``payload["plot"]``, or a note saying why not."""
+    import cv2  # the geometric figure reprojects through OpenCV, whose errors are cv2.error
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        draw(result, path)
+    except (ValueError, RuntimeError, OSError, cv2.error) as exc:
+        path.unlink(missing_ok=True)  # no stale figure beside the new calibration
+        payload["plot"] = None
+        payload["notes"].append(
+            f"the figure {path.name} could not be drawn ({exc}); the calibration is written"
+        )
+        return
+    payload["plot"] = str(path)
+
+
 def _check_out(out: Path) -> None:
     if out.suffix != ".toml":
         raise ConfigError(f"--out {out}: expected a calibration file name ending in .toml")
@@ -76,7 +101,7 @@ def run_radiometric(
     ask: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Dark, flat, white reference, linearity and colour chart into ``out``; the CLI's payload."""
-    from calib import radiometric
+    from calib import plots, radiometric
 
     _check_out(out)
     if not 0.0 < albedo <= 1.0:
@@ -113,6 +138,7 @@ def run_radiometric(
                 for m, t in zip(result.white.e_ref, truth.light.e_ref, strict=True)
             ],
         }
+    _plot(plots.radiometric_png, result, folder / "radiometric.png", payload)
     return payload
 
 
@@ -127,7 +153,7 @@ def run_geometric(
     ask: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """ChArUco intrinsics and sample pose into ``out``; the CLI's JSON payload."""
-    from calib import geometric
+    from calib import geometric, plots
 
     _check_out(out)
     folder = _folder(out)
@@ -166,6 +192,7 @@ def run_geometric(
                 for k in ("fx", "fy", "cx", "cy")
             },
         }
+    _plot(plots.geometric_png, result, folder / "geometric.png", payload)
     return payload
 
 
@@ -187,7 +214,7 @@ def run_kinematic(
     (they belong in the rig file's ``zero_offset_deg``, which the payload
     gives as ``rig_zero_offset_deg``).
     """
-    from calib import kinematic
+    from calib import kinematic, plots
 
     _check_out(out)
     folder = _folder(out)
@@ -215,4 +242,5 @@ def run_kinematic(
         payload["truth"] = {
             "offsets_deg": {k: math.degrees(v) for k, v in errors.items()},
         }
+    _plot(plots.kinematic_png, result, folder / "kinematic.png", payload)
     return payload

@@ -200,6 +200,7 @@ class GeometricResult:
     problems: tuple[str, ...] = field(default=())
     sigma: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = field(default=())
+    board: Board = field(default_factory=Board)  # the board photographed (its object points)
 
     def as_dict(self) -> dict[str, Any]:
         i = self.intrinsics
@@ -388,6 +389,7 @@ def calibrate(
         tuple(problems),
         solved.sigma,
         tuple(notes),
+        board,
     )
 
 

@@ -101,6 +101,10 @@ class KinematicResult:
     rejected: int
     passes: bool
     problems: tuple[str, ...]
+    #: Per view used: its rotation residual (degrees) and optical-centre residual (mm).
+    view_residuals: tuple[tuple[float, float], ...] = ()
+    #: Per view used: the joints the servos reported (radians).
+    view_joints: tuple[dict[str, float], ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -236,6 +240,10 @@ def calibrate(
         corrected[j.name] = current if off is None else current - j.direction * j.gear_ratio * off
     rot_rms = math.degrees(float(np.sqrt(np.mean(np.sum(res[:, 0] ** 2, axis=-1)))))
     pos_rms = float(np.sqrt(np.mean(np.sum(res[:, 1] ** 2, axis=-1)))) * distance * 1e3
+    per_view = tuple(
+        (math.degrees(float(np.linalg.norm(r))), float(np.linalg.norm(c)) * distance * 1e3)
+        for r, c in res
+    )
     problems = []
     worst = max([s for s in sigmas.values() if s is not None] + list(mount_sigma))
     if worst >= SIGMA_LIMIT_DEG:
@@ -261,4 +269,6 @@ def calibrate(
         len(views) - len(observed),
         not problems,
         tuple(problems),
+        per_view,
+        tuple(dict(joints) for joints, _, _ in observed),
     )

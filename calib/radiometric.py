@@ -44,7 +44,7 @@ Procedures and decisions
 * **Linearity**: the white target at a series of exposures spanning
   :data:`LINEARITY_LEVELS` of full scale; the mean of its brightest channel
   against exposure is fitted by a line through the origin over the frames
-  below 0.8 of full scale; the largest relative deviation of those frames is
+  below :data:`LINEARITY_FIT_RANGE` of full scale; the largest relative deviation of those frames is
   the figure that passes or fails (:data:`LINEARITY_LIMIT`).
 * **Colour** (colour cameras only; a monochrome one skips it and keeps its
   identity ``camera_to_xyz``, unused): a colour chart (:data:`CHART`, the
@@ -135,6 +135,8 @@ REFERENCE_CAMERA_PITCH_DEG = 40.0
 WHITE_EDGE = 0.1
 LINEARITY_LEVELS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.75)
 LINEARITY_LIMIT = 0.01
+#: The linearity line is fitted to (and judged on) the frames below this fraction of full scale.
+LINEARITY_FIT_RANGE = 0.8
 #: The white reference's patches may scatter (relative standard deviation) at most this.
 WHITE_SPREAD_LIMIT = 0.02
 #: The colour chart: colour-science's spectral data of the ColorChecker, 24 patches.
@@ -171,12 +173,15 @@ class DarkResult:
         Per (exposure_s, iso): the mean dark rate over the sensor.
     files:
         The frames.
+    threshold:
+        Per channel, the rate above which a superpixel is hot (normalised units per second).
     """
 
     rate: FloatArray
     hot: NDArray[np.bool_]
     settings: tuple[tuple[float, int, float], ...]
     files: tuple[Path, ...]
+    threshold: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -209,7 +214,13 @@ class WhiteResult:
 
 @dataclass(frozen=True)
 class LinearityResult:
-    """Signal against exposure: a line through the origin, its largest deviation."""
+    """Signal against exposure: a line through the origin, its largest deviation.
+
+    ``signal`` is each frame's mean of the white target's brightest channel
+    (normalised, dark-subtracted), ``slope`` the line's (per second);
+    ``deviation`` each frame's signed relative deviation from it and ``fitted``
+    whether the frame is below :data:`LINEARITY_FIT_RANGE` (fitted and judged).
+    """
 
     exposures_s: tuple[float, ...]
     signal: tuple[float, ...]
@@ -217,6 +228,8 @@ class LinearityResult:
     max_deviation: float
     linear_up_to: float
     files: tuple[Path, ...]
+    deviation: tuple[float, ...] = ()
+    fitted: tuple[bool, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -383,8 +396,11 @@ def dark_frames(
     median = np.median(rate, axis=(0, 1))
     mad = 1.4826 * np.median(np.abs(rate - median), axis=(0, 1))
     sigma = np.maximum(mad, step)
-    hot = np.any(rate > median + HOT_SIGMA * sigma, axis=-1)
-    return DarkResult(rate, hot, tuple(rates), tuple(files))
+    threshold = median + HOT_SIGMA * sigma
+    hot = np.any(rate > threshold, axis=-1)
+    return DarkResult(
+        rate, hot, tuple(rates), tuple(files), tuple(float(v) for v in np.atleast_1d(threshold))
+    )
 
 
 def _sensor(session: Session) -> Any:
@@ -573,11 +589,14 @@ def linearity(
         signal.append(float(channel[lit].mean()) if lit.any() else 0.0)
         files.append(info.path)
     x, y = np.asarray(exposures), np.asarray(signal)
-    use = y < 0.8
+    use = y < LINEARITY_FIT_RANGE
     if use.sum() < 2:
-        raise CaptureError("linearity: fewer than two frames below 0.8 of full scale")
+        raise CaptureError(
+            f"linearity: fewer than two frames below {LINEARITY_FIT_RANGE:g} of full scale"
+        )
     slope = float((x[use] * y[use]).sum() / (x[use] ** 2).sum())
-    deviation = np.abs(y / (slope * x) - 1.0)
+    signed = y / (slope * x) - 1.0
+    deviation = np.abs(signed)
     ok = deviation <= LINEARITY_LIMIT
     linear_up_to = float(y[ok].max()) if ok.any() else 0.0
     return LinearityResult(
@@ -587,6 +606,8 @@ def linearity(
         float(deviation[use].max()),
         linear_up_to,
         tuple(files),
+        tuple(float(v) for v in signed),
+        tuple(bool(u) for u in use),
     )
 
 
@@ -967,7 +988,8 @@ def calibrate(
         )
     if lin is not None and lin.max_deviation > LINEARITY_LIMIT:
         problems.append(
-            f"the sensor deviates from linear by {lin.max_deviation:.2%} below 0.8 of full scale "
+            f"the sensor deviates from linear by {lin.max_deviation:.2%} below "
+            f"{LINEARITY_FIT_RANGE:g} of full scale "
             f"(limit {LINEARITY_LIMIT:.0%})"
         )
     if colour is not None and colour.delta_e_mean > COLOUR_DELTA_E_LIMIT:

@@ -1367,6 +1367,8 @@ def _calib_print(payload: dict[str, Any], lines: list[str], as_json: bool) -> No
         out.print(line, markup=False, highlight=False, soft_wrap=True)
     for problem in payload.get("problems", []):
         out.print(f"  problem: {problem}", markup=False, highlight=False, soft_wrap=True)
+    if payload.get("plot"):
+        out.print(f"plot: {payload['plot']}", markup=False, highlight=False, soft_wrap=True)
     verdict = "PASSES" if payload["passes"] else "DOES NOT PASS"
     done = f"wrote {payload['out']}" if payload.get("written", True) else "nothing written"
     out.print(f"{verdict}; {done}", markup=False, highlight=False)

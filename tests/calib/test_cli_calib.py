@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 from support.calib_rig import SCENES, fast_rig
 from support.cli import gonio
 
@@ -32,6 +33,12 @@ def test_calib_radiometric_json_has_e_ref_and_d_ref_and_writes_the_file(tmp_path
     assert calibration.flat is not None
     assert calibration.flat.exists()
     assert calibration.source == "gonio calib radiometric"
+    plot = Path(payload["plot"])
+    assert plot == tmp_path / "calib.toml.files" / "radiometric.png"
+    image = cv2.imread(str(plot))
+    assert image is not None
+    assert image.shape[0] > 500
+    assert image.shape[1] > 1000
 
 
 def test_calib_with_a_bad_out_name_is_one_line_and_exit_2(tmp_path: Path) -> None:
@@ -64,3 +71,5 @@ def test_calib_kinematic_json_has_offsets_by_joint(tmp_path: Path) -> None:
     assert "written" not in payload
     mount = load_calibration(tmp_path / "c.toml").camera_mount
     assert mount == tuple(payload["camera_mount_rvec"])
+    assert payload["plot"] == str(tmp_path / "c.toml.files" / "kinematic.png")
+    assert cv2.imread(payload["plot"]) is not None

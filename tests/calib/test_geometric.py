@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from support.calib_rig import SCENES, open_session
 
-from calib import geometric
+from calib import geometric, plots
 from calib.session import Session
 from gonio.calibration import Calibration, Intrinsics, load_calibration, save_calibration
 from gonio.errors import CaptureError
@@ -93,6 +93,27 @@ def test_the_geometric_calibration_round_trips_through_its_file(
     assert back.sample_pose == measured.result.sample_pose
     assert back.source == "gonio calib geometric"
     assert back.light == measured.truth.light  # the base's other parts are kept
+
+
+def test_the_figure_shows_every_corner_and_the_residuals_the_rms_comes_from(
+    measured: Measured, tmp_path: Path
+) -> None:
+    result = measured.result
+    path = tmp_path / "geometric.png"
+    fig = plots.geometric_png(result, path)
+    image = cv2.imread(str(path))
+    assert image is not None
+    assert image.shape == (620, 1400, 3)
+    assert path.stat().st_size < 150_000
+    corners, bars = fig.axes
+    assert corners.get_title().startswith(f"Detected corners of {len(result.views)} views")
+    assert len(bars.patches) == len(result.views)  # one bar per view
+    # the residuals drawn are the calibration's: their RMS is the one it reports
+    views = plots.reprojection(result)
+    assert [len(c) for c, _ in views] == [len(v.ids) for v in result.views]
+    residuals = np.concatenate([r for _, r in views])
+    rms = float(np.sqrt(np.mean(np.sum(residuals**2, axis=-1))))
+    assert rms == pytest.approx(result.reprojection_rms_px, rel=0.02)
 
 
 def test_a_board_that_is_not_there_is_not_found(session: Session) -> None:

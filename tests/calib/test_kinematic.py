@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 from support.calib_rig import SCENES, open_session
 
-from calib import kinematic
+from calib import kinematic, plots
 from calib.session import Session
 from gonio.errors import CaptureError, ConfigError
 from sim.scene import load_scene
@@ -37,6 +39,19 @@ def test_zero_offsets_of_a_few_degrees_are_found_within_five_hundredths(tmp_path
     assert result.offsets_deg["light_pitch"] is None  # the board cannot see the light arm
     assert result.residual_rms_deg < 0.05
     assert result.passes
+    # each view's residual, and its figure: one bar per view for rotation and for position
+    per_view = np.array(result.view_residuals)
+    assert per_view.shape == (result.views, 2)
+    assert len(result.view_joints) == result.views
+    assert np.sqrt(np.mean(per_view[:, 0] ** 2)) == pytest.approx(result.residual_rms_deg)
+    assert np.sqrt(np.mean(per_view[:, 1] ** 2)) == pytest.approx(result.residual_rms_mm)
+    fig = plots.kinematic_png(result, tmp_path / "kinematic.png")
+    image = cv2.imread(str(tmp_path / "kinematic.png"))
+    assert image is not None
+    assert image.shape == (560, 1300, 3)
+    rotation, position = fig.axes
+    assert [b.get_height() for b in rotation.patches] == pytest.approx(per_view[:, 0])
+    assert [b.get_height() for b in position.patches] == pytest.approx(per_view[:, 1])
 
 
 def test_a_rig_with_right_zeros_finds_no_offset(session: Session) -> None:

@@ -5,11 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from support.calib_rig import SCENES, open_session
 
-from calib import radiometric
+from calib import plots, radiometric
 from calib.session import Session
 from gonio.calibration import Calibration, load_calibration, save_calibration
 from gonio.capture import ShutterLedger
@@ -251,6 +252,14 @@ def test_a_monochrome_camera_skips_the_colour_stage(tmp_path: Path) -> None:
     payload = result.as_dict()
     assert payload["camera_to_xyz"] is None
     assert payload["colour_stage"].startswith("skipped: a monochrome camera")
+    # its figure: the flat field (with its colour bar) and the dark rate, no chart, no linearity
+    fig = plots.radiometric_png(result, tmp_path / "radiometric.png")
+    assert cv2.imread(str(tmp_path / "radiometric.png")) is not None
+    titles = [ax.get_title() for ax in fig.axes]
+    assert len(titles) == 3
+    assert titles[0].startswith("Flat field (mono)")
+    assert titles[1].startswith("Dark rate")
+    assert not any("chart" in t or "inear" in t for t in titles)
 
 
 def _chart_instead(session: Session, kind: str, **spec: object) -> None:
@@ -317,3 +326,34 @@ def test_a_chart_placed_off_centre_is_found_where_it_lies(
     assert np.hypot(*(np.array(c.offset_m) - shift)) < 0.3e-3
     assert float(c.spread.max()) < radiometric.CHART_SPREAD_LIMIT
     assert c.delta_e_mean <= radiometric.COLOUR_DELTA_E_LIMIT
+
+
+# --------------------------------------------------------------------------- the figure
+
+
+def test_the_figure_shows_linearity_flat_dark_and_each_patch_of_the_chart(
+    measured: Measured, tmp_path: Path
+) -> None:
+    result = measured.result
+    c = result.colour
+    assert c is not None
+    path = tmp_path / "radiometric.png"
+    fig = plots.radiometric_png(result, path)
+    image = cv2.imread(str(path))  # BGR, 8 bits
+    assert image is not None
+    assert image.shape == (940, 1400, 3)
+    assert path.stat().st_size < 150_000
+    titles = [ax.get_title() for ax in fig.axes]
+    for start in ("Linearity", "Deviation from linear", "Flat field (green)", "Dark rate"):
+        assert any(t.startswith(start) for t in titles), start
+    (chart,) = [ax for ax in fig.axes if ax.get_title().startswith("Colour chart")]
+    # each patch's left half is the chart's colour, its right half the measured one, in sRGB
+    reference = plots._srgb(c.reference_xyz)
+    mapped = plots._srgb(c.measured @ np.array(c.camera_to_xyz).T)
+    for k in (0, 5, 14, 18, 23):  # dark skin, bluish green, red, white, black
+        row, column = divmod(k, radiometric.ChartLayout.COLUMNS)
+        for x, want in ((0.27, reference[k]), (0.73, mapped[k])):
+            u, v = chart.transData.transform((column + x, row + 0.3))
+            got = image[round(image.shape[0] - v), round(u)][::-1] / 255.0
+            np.testing.assert_allclose(got, want, atol=3 / 255, err_msg=c.names[k])
+    assert [t.get_text() for t in chart.texts][::2] == [f"{d:.2f}" for d in c.delta_e]

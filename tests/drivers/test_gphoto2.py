@@ -71,6 +71,7 @@ def _real_params(method: Any) -> list[str]:
 
 def test_the_fake_has_the_real_bindings_names_constants_and_signatures() -> None:
     import gphoto2 as real  # in the test extra: a missing install fails here, never skips
+
     gp = FakeGphoto2()
     for name, (code, message) in fake.ERRORS.items():
         assert getattr(real, name) == code == getattr(gp, name), name
