@@ -27,7 +27,7 @@ Decisions
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -98,6 +98,7 @@ def run_radiometric(
     albedo: float = 0.99,
     target_mm: float | None = None,
     exposure_s: float | None = None,
+    dark_settings: Sequence[tuple[float, int]] = ((10.0, 100),),
     ask: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Dark, flat, white reference, linearity and colour chart into ``out``; the CLI's payload."""
@@ -122,7 +123,13 @@ def run_radiometric(
         else:
             raise ConfigError("--target-mm: give the white reference's side in millimetres")
         result = radiometric.calibrate(
-            session, base, folder, albedo=albedo, size_m=size_m, exposure_s=exposure_s
+            session,
+            base,
+            folder,
+            albedo=albedo,
+            size_m=size_m,
+            exposure_s=exposure_s,
+            dark_settings=dark_settings,
         )
         truth = session.devices.true_calibration
         payload = result.as_dict()

@@ -13,7 +13,12 @@ Procedures and decisions
 * **Dark** (lens cap on, light off): ``frames`` frames at each (exposure, ISO)
   asked for, averaged; the dark *rate* of each setting is its mean divided by
   ``t iso / iso_reference``, and the stored dark frame is the rate of the
-  setting with the most signal (the longest), the least noisy.  Hot pixels:
+  setting with the most signal (the longest), the least noisy.  Every other
+  setting's mean is checked against that rate (``DarkResult.excess``): dark
+  current scales with exposure, an offset does not, and a setting that
+  strays by more than :data:`DARK_EXCESS_LIMIT` of full scale fails the
+  calibration (a black level the RAW files misstate; give a short setting
+  such as the plans' 1 ms with ``--dark`` to see it).  Hot pixels:
   superpixel channels whose rate exceeds the median by more than
   :data:`HOT_SIGMA` robust standard deviations (1.4826 MAD, floored at the
   quantisation noise of the mean); the map is written as ``hot-pixels.npy``
@@ -87,14 +92,13 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.session import Session, provenance
+from calib.session import Session, provenance, stamp
 from gonio import optics
 from gonio.calibration import Calibration, LightReference
 from gonio.errors import CaptureError
@@ -131,6 +135,8 @@ FloatArray = NDArray[np.float64]
 HOT_SIGMA = 8.0
 TARGET_LEVEL = 0.5
 REFERENCE_CAMERA_PITCH_DEG = 40.0
+#: Fractions of full scale: a dark setting whose mean strays further from the dark rate fails.
+DARK_EXCESS_LIMIT = 1e-4
 #: Fraction of the white reference's side left out along each edge.
 WHITE_EDGE = 0.1
 LINEARITY_LEVELS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.75)
@@ -175,6 +181,11 @@ class DarkResult:
         The frames.
     threshold:
         Per channel, the rate above which a superpixel is hot (normalised units per second).
+    excess:
+        Per setting, its mean dark signal minus what ``rate`` predicts for it,
+        in fractions of full scale: 0 within the noise when the dark signal is
+        dark current alone; a constant for every setting when the camera's
+        black level is off (see :data:`DARK_EXCESS_LIMIT`).
     """
 
     rate: FloatArray
@@ -182,6 +193,7 @@ class DarkResult:
     settings: tuple[tuple[float, int, float], ...]
     files: tuple[Path, ...]
     threshold: tuple[float, ...] = ()
+    excess: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -306,7 +318,8 @@ class RadiometricResult:
             "flat_rms": self.flat.rms,
             "flat_exposure_s": self.flat.exposure_s,
             "dark_rate": [
-                {"exposure_s": t, "iso": iso, "mean_rate": r} for t, iso, r in self.dark.settings
+                {"exposure_s": t, "iso": iso, "mean_rate": r, "excess": e}
+                for (t, iso, r), e in zip(self.dark.settings, self.dark.excess, strict=True)
             ],
             "hot_pixels": int(self.dark.hot.sum()),
             "dark": str(self.calibration.dark),
@@ -358,10 +371,6 @@ def _mean_frames(session: Session, name: str, exposure_s: float, iso: int, n: in
     return total / n, saturated, tuple(files)
 
 
-def _stamp() -> str:
-    return datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
-
-
 # --------------------------------------------------------------------------- dark
 
 
@@ -377,6 +386,7 @@ def dark_frames(
     session.light(False)
     session.place("cap", "put the lens cap on (dark frames), then press Enter")
     rates = []
+    signals = []
     files: list[Path] = []
     best: tuple[float, FloatArray] | None = None
     for exposure_s, iso in settings:
@@ -387,10 +397,12 @@ def dark_frames(
         a = exposure_scale(exposure_s, iso, sensor)
         rate = mean / a
         rates.append((float(exposure_s), int(iso), float(rate.mean())))
+        signals.append((a, float(mean.mean())))
         if best is None or a > best[0]:
             best = (a, rate)
     assert best is not None
     a, rate = best
+    excess = tuple(signal - scale * float(rate.mean()) for scale, signal in signals)
     image = decode(files[-1], check=False)
     step = image.quantisation_step() / a / math.sqrt(frames * 12.0)
     median = np.median(rate, axis=(0, 1))
@@ -399,7 +411,12 @@ def dark_frames(
     threshold = median + HOT_SIGMA * sigma
     hot = np.any(rate > threshold, axis=-1)
     return DarkResult(
-        rate, hot, tuple(rates), tuple(files), tuple(float(v) for v in np.atleast_1d(threshold))
+        rate,
+        hot,
+        tuple(rates),
+        tuple(files),
+        tuple(float(v) for v in np.atleast_1d(threshold)),
+        excess,
     )
 
 
@@ -981,6 +998,14 @@ def calibrate(
     hot_path = out_dir / "hot-pixels.npy"
     np.save(hot_path, dark.hot)
     problems = []
+    for (t, iso, _), extra in zip(dark.settings, dark.excess, strict=True):
+        if abs(extra) > DARK_EXCESS_LIMIT:
+            problems.append(
+                f"the dark frames at {t:g} s ISO {iso} read {extra:+.2e} of full scale off what "
+                f"the longest dark frames' rate predicts (limit {DARK_EXCESS_LIMIT:g}): the "
+                "camera's black level is off (its RAW files' BlackLevel does not remove the "
+                "whole offset) or the sensor glows; low BRDF values would be biased by it"
+            )
     if max(white.spread) > WHITE_SPREAD_LIMIT:
         problems.append(
             f"the white reference's patches scatter by {max(white.spread):.2%} "
@@ -1020,7 +1045,7 @@ def calibrate(
         dark=dark_path,
         flat=flat_path,
         hot_pixels=hot_path,
-        date=_stamp(),
+        date=stamp(),
         source=source,
         captures=captures,
     )

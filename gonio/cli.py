@@ -1374,6 +1374,26 @@ def _calib_print(payload: dict[str, Any], lines: list[str], as_json: bool) -> No
     out.print(f"{verdict}; {done}", markup=False, highlight=False)
 
 
+def _dark_settings(items: list[str]) -> list[tuple[float, int]]:
+    """``--dark SECONDS:ISO`` values, checked; a bad one is one line saying what is accepted."""
+    from gonio.errors import ConfigError
+
+    out = []
+    for item in items:
+        seconds, _, iso = item.partition(":")
+        try:
+            t, i = float(seconds), int(iso)
+        except ValueError:
+            t, i = math.nan, 0
+        if not (math.isfinite(t) and 0.0 < t <= 3600.0 and 100 <= i <= 102400):
+            raise ConfigError(
+                f"--dark {item!r}: expected SECONDS:ISO, a time in (0, 3600] s and an ISO "
+                "100..102400, e.g. 0.001:100"
+            )
+        out.append((t, i))
+    return out
+
+
 @calib_app.command("radiometric")
 def calib_radiometric(
     rig: CalibRig,
@@ -1387,6 +1407,14 @@ def calib_radiometric(
     ] = None,
     exposure: Annotated[
         float | None, typer.Option(help="White reference exposure, s (default: metered).")
+    ] = None,
+    dark: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--dark",
+            metavar="SECONDS:ISO",
+            help="A dark-frame setting, e.g. 0.001:100 (repeat for more; default 10:100).",
+        ),
     ] = None,
     as_json: JsonFlag = False,
 ) -> None:
@@ -1402,6 +1430,7 @@ def calib_radiometric(
         albedo=albedo,
         target_mm=target_mm,
         exposure_s=exposure,
+        dark_settings=_dark_settings(dark or ["10:100"]),
         ask=_calib_ask,
     )
     e = ", ".join(f"{x:.6g} +- {s:.2g}" for x, s in zip(p["E_ref"], p["E_ref_sigma"], strict=True))
@@ -1409,6 +1438,11 @@ def calib_radiometric(
         f"E_ref at d_ref = {p['d_ref_m']} m: {e} (camera units; {p['white_patches']} patches)",
         f"flat field: rms {p['flat_rms']:.4f}; dark: {p['hot_pixels']} hot pixels",
     ]
+    for d in p["dark_rate"]:
+        lines.append(
+            f"dark at {d['exposure_s']:g} s ISO {d['iso']}: mean rate {d['mean_rate']:.3g} per s, "
+            f"{d['excess']:+.1e} of full scale off the dark rate"
+        )
     if "linearity_max_deviation" in p:
         lines.append(
             f"linearity: largest deviation {p['linearity_max_deviation']:.3%} up to "

@@ -329,5 +329,5 @@ class SimCamera:
         black = np.asarray(s.black_level, dtype=np.float64)[channel_map(self.scene, whole)]
         # a full well reads below the ADC's top at low gain: that is where this ISO clips
         white = min(s.white_level, int(min(s.black_level) + s.full_well_e / gain))
-        dn = np.rint(electrons / gain + black)
+        dn = np.rint(electrons / gain + black + s.bias_dn)  # bias_dn: not in the file's BlackLevel
         return np.clip(dn, 0, white).astype(np.uint16), white

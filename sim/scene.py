@@ -32,7 +32,9 @@ Units and model
   shot noise (Poisson), read noise
   (electrons, Gaussian), full well (electrons, clipped), conversion gain
   ``gain_e_per_dn`` at ISO 100 (electrons per DN, divided by ISO/100), black
-  level per channel, quantisation to integers and clipping at the white level.
+  level per channel (plus ``bias_dn``, an offset the DNG's BlackLevel leaves
+  out, as a camera whose metadata misstates it), quantisation to integers and
+  clipping at the white level.
 """
 
 from __future__ import annotations
@@ -141,6 +143,12 @@ class _SensorFile(ConfigModel):
     hot_dark_e_s: float = Field(
         500.0, gt=0.0, description="a number > 0: a hot photosite's dark current, electrons/s"
     )
+    bias_dn: float = Field(
+        0.0,
+        ge=-100.0,
+        le=100.0,
+        description="a number in [-100, 100]: DN added that the files' BlackLevel leaves out",
+    )
     prnu: float = Field(0.005, ge=0.0, le=0.2, description="relative, 0..0.2")
     vignetting: float = Field(1.0, ge=0.0, le=4.0, description="cos^4 exponent scale, 0..4")
     responsivity: list[float] = Field(
@@ -212,6 +220,7 @@ class SensorSpec:
     seed: int
     hot_pixels: float = 0.0
     hot_dark_e_s: float = 500.0
+    bias_dn: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -450,6 +459,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         f.sensor.seed,
         f.sensor.hot_pixels,
         f.sensor.hot_dark_e_s,
+        f.sensor.bias_dn,
     )
     return Scene(
         name=f.scene.name,

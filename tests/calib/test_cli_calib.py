@@ -53,6 +53,35 @@ def test_calib_with_a_bad_out_name_is_one_line_and_exit_2(tmp_path: Path) -> Non
     assert "Traceback" not in done.stderr
 
 
+def test_a_bad_dark_setting_is_one_line_saying_what_is_accepted(tmp_path: Path) -> None:
+    done = gonio(
+        "calib", "radiometric", "--rig", fast_rig(tmp_path), "--scene", SCENES / "gold.toml",
+        "--out", tmp_path / "calib.toml", "--dark", "10:100", "--dark", "1ms",
+    )  # fmt: skip
+    assert done.returncode == 2
+    assert done.stderr.strip().count("\n") == 0
+    assert "--dark '1ms': expected SECONDS:ISO" in done.stderr
+    assert not (tmp_path / "calib.toml").exists()
+
+
+def test_a_misstated_black_level_fails_the_radiometric_calibration_naming_it(
+    tmp_path: Path,
+) -> None:
+    scene = tmp_path / "biased.toml"
+    scene.write_text(
+        (SCENES / "gold.toml").read_text().replace("[sensor]", "[sensor]\nbias_dn = 3")
+    )
+    done = gonio(
+        "calib", "radiometric", "--rig", fast_rig(tmp_path), "--scene", scene,
+        "--out", tmp_path / "calib.toml", "--ledger", tmp_path / "ledger.sqlite",
+        "--dark", "10:100", "--dark", "0.001:100",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "dark at 0.001 s ISO 100" in done.stdout
+    assert "the camera's black level is off" in done.stdout
+    assert "DOES NOT PASS" in done.stdout
+
+
 def test_calib_kinematic_json_has_offsets_by_joint(tmp_path: Path) -> None:
     scene = tmp_path / "gold-offsets.toml"
     text = (SCENES / "gold.toml").read_text()

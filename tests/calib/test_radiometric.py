@@ -90,6 +90,24 @@ def test_the_dark_frames_find_exactly_the_hot_pixels_a_sensor_has(tmp_path: Path
     )
 
 
+def test_a_black_level_the_files_misstate_shows_in_a_short_dark_frame(tmp_path: Path) -> None:
+    """Dark current scales with the exposure, an offset does not: 1 ms frames show 3 DN."""
+    text = (SCENES / "gold.toml").read_text()
+    for name, bias in (("right", 0.0), ("off", 3.0)):
+        scene = tmp_path / f"{name}.toml"
+        scene.write_text(text.replace("[sensor]", f"[sensor]\nbias_dn = {bias}"))
+        with open_session(tmp_path / name, scene) as s:
+            dark = radiometric.dark_frames(s, ((10.0, 100), (0.001, 100)), frames=2)
+        long_excess, short_excess = dark.excess
+        assert abs(long_excess) < 1e-9  # the longest setting is the rate's own
+        if bias == 0.0:
+            assert abs(short_excess) < 0.1 * radiometric.DARK_EXCESS_LIMIT
+        else:
+            full_scale = 2**14 - 1 - 512
+            assert short_excess == pytest.approx(bias / full_scale, rel=0.02)
+            assert short_excess > radiometric.DARK_EXCESS_LIMIT
+
+
 def test_the_sensor_is_linear_over_the_range(measured: Measured) -> None:
     result = measured.result
     assert result.linearity is not None
