@@ -16,8 +16,8 @@ residual variance.
 
 Why the mount: the observed poses come from the intrinsics being
 calibrated, and a principal point a few photosites off (weakly determined
-with a narrow lens: 4 photosites on the gold scene's 20 mm lens) rotates
-every observed pose by the same small angle.  Fitted as offsets it would
+with a narrow lens: 2.5 and 1.1 photosites on the gold scene's 20 mm lens)
+rotates every observed pose by the same small angle.  Fitted as offsets it would
 bend the joints; fitted as the mount it is exactly what acquisitions need:
 :meth:`gonio.calibration.Calibration.camera_axes` turns the kinematic axes
 into the true ones *for those intrinsics*, and the pixel rays come out right.

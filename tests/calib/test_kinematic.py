@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -60,6 +61,27 @@ def test_a_rig_with_right_zeros_finds_no_offset(session: Session) -> None:
     result = kinematic.calibrate(session, truth, views=kinematic.VIEWS[:5])
     assert abs(result.offsets_deg["camera_pitch"] or 0.0) < 0.05
     assert abs(result.offsets_deg["camera_yaw"] or 0.0) < 0.05
+    assert np.degrees(np.abs(result.mount_rvec)).max() < 0.01
+
+
+def test_the_mount_takes_out_what_a_principal_point_off_does_to_the_rays(
+    session: Session,
+) -> None:
+    """Intrinsics whose principal point is 4 photosites right and 3 up of the truth tilt every
+    ray by 4/f about the camera's y axis and 3/f about its x: the mount found is that tilt,
+    and the joints' offsets stay zero."""
+    truth = session.devices.true_calibration
+    assert truth is not None
+    k = truth.intrinsics
+    shifted = truth.with_(intrinsics=replace(k, cx=k.cx + 4.0, cy=k.cy - 3.0))
+    result = kinematic.calibrate(session, shifted, views=kinematic.VIEWS[:5])
+    mount_deg = np.degrees(result.mount_rvec)
+    assert mount_deg[0] == pytest.approx(np.degrees(3.0 / k.fy), abs=0.01)
+    assert mount_deg[1] == pytest.approx(np.degrees(4.0 / k.fx), abs=0.01)
+    assert abs(mount_deg[2]) < 0.01
+    assert abs(result.offsets_deg["camera_pitch"] or 0.0) < 0.05
+    assert abs(result.offsets_deg["camera_yaw"] or 0.0) < 0.05
+    assert result.calibration.camera_mount == result.mount_rvec
 
 
 def test_too_few_views_of_the_board_is_a_clear_error(session: Session) -> None:
