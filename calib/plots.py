@@ -297,9 +297,9 @@ def _lattice_bins(channels: list[np.ndarray], most: int) -> np.ndarray:
 
 
 def _srgb(xyz: np.ndarray) -> np.ndarray:
-    from calib.radiometric import _colour
+    from gonio.radiometry import colour_science
 
-    colour = _colour()
+    colour = colour_science()
     return np.clip(np.asarray(colour.XYZ_to_sRGB(xyz), dtype=np.float64), 0.0, 1.0)
 
 

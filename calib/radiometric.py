@@ -89,7 +89,6 @@ Procedures and decisions
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -105,6 +104,7 @@ from gonio.errors import CaptureError
 from gonio.radiometry import (
     Exposure,
     Radiance,
+    colour_science,
     decode,
     exposure_scale,
     merge_bracket,
@@ -631,13 +631,6 @@ def linearity(
 # --------------------------------------------------------------------------- colour
 
 
-def _colour() -> Any:
-    with warnings.catch_warnings():  # colour-science's note that plotting needs matplotlib
-        warnings.filterwarnings("ignore", message='"Matplotlib" related API features')
-        import colour
-    return colour
-
-
 @dataclass(frozen=True)
 class ChartLayout:
     """Where a colour chart's patches lie on the sample plane (the simulator is given it).
@@ -702,7 +695,7 @@ def chart_spectra() -> tuple[tuple[str, ...], FloatArray, FloatArray]:
 
     colour-science's ``SDS_COLOURCHECKERS[CHART]`` on its 5 nm grid, 380-780 nm.
     """
-    colour = _colour()
+    colour = colour_science()
     sds = colour.SDS_COLOURCHECKERS[CHART]
     shape = colour.SpectralShape(380, 780, 5)
     aligned = [sd.copy().align(shape) for sd in sds.values()]
@@ -715,7 +708,7 @@ def chart_xyz() -> FloatArray:
 
     ``colour.sd_to_XYZ`` by plain integration over the data's 380-780 nm at 5 nm, / 100.
     """
-    colour = _colour()
+    colour = colour_science()
     shape = colour.SpectralShape(380, 780, 5)  # the chart data's: nothing is extrapolated
     cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(shape)
     d65 = colour.SDS_ILLUMINANTS["D65"].copy().align(shape)
@@ -726,7 +719,7 @@ def chart_xyz() -> FloatArray:
 
 def delta_e_2000(xyz: FloatArray, reference: FloatArray) -> FloatArray:
     """(N,) CIE 2000 colour difference of XYZ (white Y = 1) from ``reference``, Lab under D65."""
-    colour = _colour()
+    colour = colour_science()
     white = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
     lab, lab_ref = colour.XYZ_to_Lab(xyz, white), colour.XYZ_to_Lab(reference, white)
     return np.asarray(colour.delta_E(lab_ref, lab, method="CIE 2000"), dtype=np.float64)
@@ -913,7 +906,7 @@ def colour_chart(
             "camera sees it (dark skin at its far left, white at its near left)?"
         )
     reference = chart_xyz()
-    colour = _colour()
+    colour = colour_science()
     matrix = np.asarray(
         colour.characterisation.matrix_colour_correction(
             measured, reference, method="Cheung 2004", terms=3

@@ -141,6 +141,7 @@ __all__ = [
     "Radiance",
     "brdf_colour",
     "colour_matrix",
+    "colour_science",
     "convert_colour",
     "decode",
     "divide_flat",
@@ -1036,7 +1037,9 @@ _SPACE_CHANNELS: dict[str, tuple[str, ...]] = {
 }
 
 
-def _colour() -> Any:
+def colour_science() -> Any:
+    """The ``colour`` package (colour-science), imported on first use (it is slow to import)
+    without its note that plotting needs matplotlib."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message='"Matplotlib" related API features')
         import colour
@@ -1057,7 +1060,7 @@ def colour_matrix(calibration: Calibration, space: ColourSpace = "xyz") -> Float
     if space == "xyz":
         return m
     if space == "srgb":
-        colour = _colour()
+        colour = colour_science()
         # colour converts row vectors: the XYZ of each camera primary -> its sRGB
         return np.asarray(
             colour.XYZ_to_RGB(m.T, "sRGB", apply_cctf_encoding=False), dtype=np.float64
@@ -1094,7 +1097,7 @@ def convert_colour(
     if e_ref.shape != (3,):
         raise DataError(f"colour conversion needs E_ref per camera channel (got {e_ref.size})")
     m = colour_matrix(calibration, space)
-    colour = _colour()
+    colour = colour_science()
     valid = np.broadcast_to(np.all(radiance.valid, axis=-1, keepdims=True), radiance.valid.shape)
     balanced = radiance.value / e_ref
     balanced_sigma = radiance.sigma / e_ref

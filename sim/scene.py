@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import math
 import os
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -53,6 +52,7 @@ from gonio import brdf
 from gonio.calibration import Calibration, Intrinsics, LightReference, SensorModel
 from gonio.config import ConfigModel, config_error, load_toml, validate
 from gonio.errors import ConfigError, ModelError
+from gonio.radiometry import colour_science
 
 __all__ = [
     "CameraSpec",
@@ -287,13 +287,6 @@ SENSITIVITY_SIGMA_NM = 30.0
 MONO_PEAK_NM = 550.0
 
 
-def _colour() -> Any:
-    with warnings.catch_warnings():  # colour-science's note that plotting needs matplotlib
-        warnings.simplefilter("ignore")
-        import colour
-    return colour
-
-
 def channel_sensitivities(peaks_nm: tuple[float, ...] | list[float]) -> np.ndarray:
     """(C, W) relative spectral sensitivity of each channel at :data:`WAVELENGTHS_NM`.
 
@@ -312,7 +305,7 @@ def illuminant_spectrum(name: str, path: Path | None = None) -> np.ndarray:
     ConfigError
         An unknown illuminant (naming ``path``, the scene file, when given).
     """
-    colour = _colour()
+    colour = colour_science()
     try:
         sd = colour.SDS_ILLUMINANTS[name]
     except KeyError:
