@@ -27,6 +27,7 @@ Decisions
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
@@ -81,6 +82,32 @@ def _plot(draw: Callable[[R, Path], Any], result: R, path: Path, payload: dict[s
     payload["plot"] = str(path)
 
 
+def _finish(
+    result: Any,
+    payload: dict[str, Any],
+    out: Path,
+    notes: list[str],
+    truth: dict[str, Any] | None,
+    draw: Callable[[Any, Path], Any],
+    figure: Path,
+) -> dict[str, Any]:
+    """Write the calibration, then the payload's ``out``, ``notes``, ``truth`` and figure."""
+    save_calibration(result.calibration, out)
+    payload.update(out=str(out), notes=notes)
+    if truth is not None:
+        payload["truth"] = truth
+    _plot(draw, result, figure, payload)
+    return payload
+
+
+def _session_payload(session: Session, result: Any) -> dict[str, Any]:
+    """A procedure's figures with the session's run id and frames."""
+    payload: dict[str, Any] = result.as_dict()
+    payload["run_id"] = session.run_id
+    payload["frames"] = session.frames
+    return payload
+
+
 def _check_out(out: Path) -> None:
     if out.suffix != ".toml":
         raise ConfigError(f"--out {out}: expected a calibration file name ending in .toml")
@@ -131,22 +158,19 @@ def run_radiometric(
             exposure_s=exposure_s,
             dark_settings=dark_settings,
         )
-        truth = session.devices.true_calibration
-        payload = result.as_dict()
-        payload["run_id"] = session.run_id
-        payload["frames"] = session.frames
-    save_calibration(result.calibration, out)
-    payload.update(out=str(out), notes=notes)
-    if truth is not None:
-        payload["truth"] = {
-            "E_ref": list(truth.light.e_ref),
+        true = session.devices.true_calibration
+        payload = _session_payload(session, result)
+    truth = None
+    if true is not None:
+        truth = {
+            "E_ref": list(true.light.e_ref),
             "E_ref_error_pct": [
                 100.0 * (m / t - 1.0)
-                for m, t in zip(result.white.e_ref, truth.light.e_ref, strict=True)
+                for m, t in zip(result.white.e_ref, true.light.e_ref, strict=True)
             ],
         }
-    _plot(plots.radiometric_png, result, folder / "radiometric.png", payload)
-    return payload
+    figure = folder / "radiometric.png"
+    return _finish(result, payload, out, notes, truth, plots.radiometric_png, figure)
 
 
 def run_geometric(
@@ -180,15 +204,12 @@ def run_geometric(
             "camera mount reset to 0 with the new intrinsics: run gonio calib kinematic "
             f"--out {out} to measure the one that goes with them"
         )
-        truth = session.devices.true_calibration
-        payload = result.as_dict()
-        payload["run_id"] = session.run_id
-        payload["frames"] = session.frames
-    save_calibration(result.calibration, out)
-    payload.update(out=str(out), notes=notes)
-    if truth is not None:
-        t = truth.intrinsics
-        payload["truth"] = {
+        true = session.devices.true_calibration
+        payload = _session_payload(session, result)
+    truth = None
+    if true is not None:
+        t = true.intrinsics
+        truth = {
             "fx": t.fx,
             "fy": t.fy,
             "cx": t.cx,
@@ -199,8 +220,9 @@ def run_geometric(
                 for k in ("fx", "fy", "cx", "cy")
             },
         }
-    _plot(plots.geometric_png, result, folder / "geometric.png", payload)
-    return payload
+    return _finish(
+        result, payload, out, notes, truth, plots.geometric_png, folder / "geometric.png"
+    )
 
 
 def run_kinematic(
@@ -234,20 +256,14 @@ def run_kinematic(
                 "geometric --out CALIB.toml first (or pass --calib)"
             )
         result = kinematic.calibrate(session, base, board=board)
-        payload = result.as_dict()
-        payload["run_id"] = session.run_id
-        payload["frames"] = session.frames
+        payload = _session_payload(session, result)
         errors = getattr(session.devices.scene, "zero_offset_errors", None)
     notes.append(
         "put rig_zero_offset_deg into the rig file's zero_offset_deg to correct the joints"
     )
-    save_calibration(result.calibration, out)
-    payload.update(out=str(out), notes=notes)
+    truth = None
     if errors is not None:
-        import math
-
-        payload["truth"] = {
-            "offsets_deg": {k: math.degrees(v) for k, v in errors.items()},
-        }
-    _plot(plots.kinematic_png, result, folder / "kinematic.png", payload)
-    return payload
+        truth = {"offsets_deg": {k: math.degrees(v) for k, v in errors.items()}}
+    return _finish(
+        result, payload, out, notes, truth, plots.kinematic_png, folder / "kinematic.png"
+    )
